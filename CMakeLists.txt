@@ -1,0 +1,58 @@
+cmake_minimum_required(VERSION 3.25)
+project(needlepick VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+# Executables land in build/bin (DESIGN B1).
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+option(NEEDLEPICK_WERROR "Treat warnings as errors" OFF)
+set(NEEDLEPICK_SANITIZE "" CACHE STRING "Sanitizers: '', 'address,undefined' or 'thread'")
+option(NEEDLEPICK_BUILD_TESTS "Build the tests" ON)
+option(NEEDLEPICK_BUILD_PERF "Build the benchmarks in tests/perf" ON)
+
+include(cmake/warnings.cmake)
+include(cmake/sanitizers.cmake)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Where the shipped configuration lives, so that binaries find their defaults when run from any
+# directory of a source checkout.
+set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
+
+add_subdirectory(src/core)
+add_subdirectory(src/kinematics)
+add_subdirectory(src/app)
+
+if(NEEDLEPICK_BUILD_TESTS)
+  enable_testing()
+  find_package(Catch2 2.13 REQUIRED)
+  include(Catch)
+  add_subdirectory(tests)
+endif()
+
+# `cmake --build build --target format-check` fails on any file clang-format would change;
+# `--target format` rewrites them.
+file(GLOB_RECURSE NEEDLEPICK_FORMAT_SOURCES CONFIGURE_DEPENDS
+  ${CMAKE_SOURCE_DIR}/src/*.h ${CMAKE_SOURCE_DIR}/src/*.cc
+  ${CMAKE_SOURCE_DIR}/firmware_sim/*.h ${CMAKE_SOURCE_DIR}/firmware_sim/*.cc
+  ${CMAKE_SOURCE_DIR}/tests/*.h ${CMAKE_SOURCE_DIR}/tests/*.cc)
+find_program(CLANG_FORMAT NAMES clang-format clang-format-14)
+if(CLANG_FORMAT)
+  add_custom_target(format-check
+    COMMAND ${CLANG_FORMAT} --dry-run --Werror ${NEEDLEPICK_FORMAT_SOURCES}
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} COMMENT "clang-format check" VERBATIM)
+  add_custom_target(format
+    COMMAND ${CLANG_FORMAT} -i ${NEEDLEPICK_FORMAT_SOURCES}
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} COMMENT "clang-format" VERBATIM)
+endif()

@@ -1,0 +1,12 @@
+// `needlepick kinematics fk|ik` (DESIGN B2).
+#pragma once
+
+#include <vector>
+
+#include "app/cli.h"
+
+namespace needlepick::app {
+
+std::vector<Subcommand> kinematics_commands();
+
+}  // namespace needlepick::app

@@ -1,0 +1,17 @@
+// needlepick: one binary, one JSON object on stdout per subcommand (DESIGN B2).
+#include <string>
+#include <vector>
+
+#include "app/cli.h"
+#include "app/kinematics_command.h"
+#include "app/run_command.h"
+
+int main(int argc, char** argv) {
+  using namespace needlepick::app;
+  std::vector<Subcommand> commands;
+  for (auto&& group : {run_commands(), kinematics_commands()}) {
+    commands.insert(commands.end(), group.begin(), group.end());
+  }
+  const std::vector<std::string> args(argv + 1, argv + argc);
+  return dispatch(commands, args);
+}

@@ -1,0 +1,57 @@
+#include "app/run_command.h"
+
+#include <cstdlib>
+#include <iostream>
+
+#include "app/system_config.h"
+#include "kinematics/psm_model.h"
+
+namespace needlepick::app {
+namespace {
+
+nlohmann::json run(const std::vector<std::string>& raw) {
+  const Arguments args(raw, {"config", "listen", "token"});
+  const std::filesystem::path config_path =
+      args.optional("config").value_or(default_system_config_path().string());
+  const SystemConfig cfg = load_system_config(config_path);
+  const std::string listen = args.optional("listen").value_or(cfg.listen);
+  if (listen.find(':') == std::string::npos) {
+    throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
+  }
+  const PsmModel model(load_psm_kinematics(cfg.kinematics_file));
+
+  std::cerr << "needlepick: the real-time pipeline and server are not built yet; running the "
+               "kinematics demo instead\n";
+  // Demo: the dVRK's usual start pose, its FK, and the closed-form IK round trip.
+  const JointPositions home{0.0, 0.0, 0.12, 0.0, 0.0, 0.0};
+  const Pose X_RK = model.forward(home);
+  const Result<IkSolution> ik = model.inverse(X_RK, JointPositions{0.1, -0.1, 0.1, 0.2, 0.1, -0.1});
+  nlohmann::json demo = {{"joints", home.to_array()},
+                         {"measured_cp", to_row_major(X_RK)},
+                         {"tool_tip", to_row_major(model.forward_tool_tip(home))}};
+  if (ik) {
+    demo["ik"] = {{"joints", ik->joints.to_array()},
+                  {"position_error_m", ik->position_error_m},
+                  {"rotation_error_rad", ik->rotation_error_rad},
+                  {"method", ik_method_name(ik->method)}};
+  } else {
+    demo["ik"] = {{"error", ik.status().message()}};
+  }
+  return {{"mode", "kinematics_demo"},
+          {"config", config_path.string()},
+          {"robot", model.config().name},
+          {"listen", listen},
+          {"message",
+           "the real-time pipeline and the HTTP/WebSocket server arrive with the pipeline issue; "
+           "this build validates the configuration and shows the kinematics"},
+          {"demo", demo}};
+}
+
+}  // namespace
+
+std::vector<Subcommand> run_commands() {
+  return {{"run", "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN]",
+           "Start the controller (simulated robot by default).", run}};
+}
+
+}  // namespace needlepick::app

@@ -1,0 +1,23 @@
+// The top-level system configuration (config/system.*.json): which robot model, backends and
+// calibration files one `needlepick run` uses. Relative paths are relative to the file itself.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "core/config.h"
+
+namespace needlepick::app {
+
+struct SystemConfig {
+  std::filesystem::path source;  // the file this was read from
+  /// PSM kinematics file. Default: robot/psm_lnd400006.json beside the system file.
+  std::filesystem::path kinematics_file;
+  /// Address the API serves on. Default 127.0.0.1:8080.
+  std::string listen = "127.0.0.1:8080";
+};
+
+SystemConfig load_system_config(const std::filesystem::path& path);
+std::filesystem::path default_system_config_path();
+
+}  // namespace needlepick::app

@@ -1,0 +1,22 @@
+# Catch2 v2 (Debian package) through CTest. One executable per module, mirroring src/.
+add_library(needlepick_catch_main STATIC catch_main.cc)
+target_link_libraries(needlepick_catch_main PUBLIC Catch2::Catch2)
+
+# needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <labels>])
+function(needlepick_add_test)
+  cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${T_NAME} ${T_SOURCES})
+  target_link_libraries(${T_NAME} PRIVATE needlepick_catch_main ${T_LIBS})
+  target_compile_definitions(${T_NAME} PRIVATE
+    NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}"
+    NEEDLEPICK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+    NEEDLEPICK_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  needlepick_target(${T_NAME})
+  set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}")
+endfunction()
+
+add_subdirectory(unit)
+if(NEEDLEPICK_BUILD_PERF)
+  add_subdirectory(perf)
+endif()

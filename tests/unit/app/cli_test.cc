@@ -1,0 +1,121 @@
+// Runs build/bin/needlepick as a user would and checks the one-JSON-object contract (DESIGN B2).
+#include <sys/wait.h>
+
+#include <array>
+#include <catch2/catch.hpp>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace {
+
+struct Run {
+  int exit_code = -1;
+  std::string out;
+  nlohmann::json json() const { return nlohmann::json::parse(out); }
+};
+
+Run run(const std::string& args) {
+  const std::string cmd = std::string(NEEDLEPICK_BIN_DIR) + "/needlepick " + args + " 2>/dev/null";
+  Run r;
+  FILE* p = popen(cmd.c_str(), "r");
+  REQUIRE(p != nullptr);
+  std::array<char, 4096> buf{};
+  std::size_t n = 0;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("kinematics fk prints measured_cp and tool_tip", "[app][cli]") {
+  const Run r = run("kinematics fk --joints 0,0,0.12,0,0,0");
+  REQUIRE(r.exit_code == 0);
+  const auto j = r.json();
+  CHECK(j["joints"].size() == 6);
+  CHECK(j["measured_cp"][2][3].get<double>() == Approx(-0.1135).margin(1e-12));
+  CHECK(j["tool_tip"][2][3].get<double>() == Approx(-0.1237).margin(1e-12));
+  CHECK(j["measured_cp"][3] == nlohmann::json({0.0, 0.0, 0.0, 1.0}));
+}
+
+TEST_CASE("kinematics ik inverts kinematics fk", "[app][cli]") {
+  const auto fk = run("kinematics fk --joints 0.2,-0.1,0.15,0.4,0.3,-0.2").json();
+  std::string pose;
+  for (const auto& row : fk["measured_cp"]) {
+    for (const auto& v : row) {
+      char b[64];
+      std::snprintf(b, sizeof b, "%.17g", v.get<double>());
+      pose += (pose.empty() ? "" : ",") + std::string(b);
+    }
+  }
+  const Run r = run("kinematics ik --pose " + pose + " --seed 0,0,0.12,0,0,0");
+  REQUIRE(r.exit_code == 0);
+  const auto j = r.json();
+  CHECK(j["ok"] == true);
+  CHECK(j["joints"][0].get<double>() == Approx(0.2).margin(1e-7));
+  CHECK(j["joints"][2].get<double>() == Approx(0.15).margin(1e-7));
+  CHECK(j["position_error_m"].get<double>() < 1e-6);
+  CHECK(j["rotation_error_rad"].get<double>() < 1e-6);
+}
+
+TEST_CASE("Bad input gives an error object naming the argument", "[app][cli]") {
+  SECTION("too few joints") {
+    const Run r = run("kinematics fk --joints 0,0,0.12");
+    CHECK(r.exit_code == 2);
+    CHECK(r.json()["error"]["code"] == "usage");
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains("--joints"));
+  }
+  SECTION("not a number") {
+    const Run r = run("kinematics fk --joints 0,0,abc,0,0,0");
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains("abc"));
+  }
+  SECTION("nan") {
+    const Run r = run("kinematics fk --joints 0,0,nan,0,0,0");
+    CHECK(r.exit_code == 2);
+  }
+  SECTION("unreachable pose: exit 1") {
+    const Run r = run("kinematics ik --pose 1,0,0,0.3,0,1,0,0,0,0,1,0.3,0,0,0,1");
+    CHECK(r.exit_code == 1);
+    CHECK(r.json()["error"]["code"] == "unreachable");
+  }
+  SECTION("not a rotation") {
+    const Run r = run("kinematics ik --pose 2,0,0,0,0,1,0,0,0,0,1,-0.1,0,0,0,1");
+    CHECK(r.exit_code != 0);
+    CHECK(r.json()["error"]["code"] == "invalid_argument");
+  }
+  SECTION("unknown option") {
+    const Run r = run("kinematics fk --joint 0,0,0.1,0,0,0");
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains("--joint"));
+  }
+  SECTION("unknown command") {
+    const Run r = run("kinematic");
+    CHECK(r.exit_code == 2);
+  }
+  SECTION("missing robot file") {
+    const Run r = run("kinematics fk --joints 0,0,0.1,0,0,0 --robot /nonexistent.json");
+    CHECK(r.exit_code == 1);
+    CHECK(r.json()["error"]["code"] == "config");
+  }
+}
+
+TEST_CASE("--help works everywhere", "[app][cli]") {
+  for (const char* args : {"--help", "kinematics --help", "kinematics fk --help",
+                           "kinematics ik --help", "run --help"}) {
+    const Run r = run(args);
+    CHECK(r.exit_code == 0);
+    CHECK(r.json().contains("help"));
+  }
+}
+
+TEST_CASE("run validates its configuration", "[app][cli]") {
+  const Run ok = run("run");
+  CHECK(ok.exit_code == 0);
+  CHECK(ok.json().contains("demo"));
+  const Run bad = run("run --config /nonexistent/system.json");
+  CHECK(bad.exit_code == 1);
+  CHECK(bad.json()["error"]["code"] == "config");
+}
