@@ -32,6 +32,8 @@ set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
 
 add_subdirectory(src/core)
 add_subdirectory(src/kinematics)
+add_subdirectory(src/robot_io)
+add_subdirectory(firmware_sim)
 add_subdirectory(src/app)
 
 if(NEEDLEPICK_BUILD_TESTS)

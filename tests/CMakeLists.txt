@@ -17,6 +17,7 @@ function(needlepick_add_test)
 endfunction()
 
 add_subdirectory(unit)
+add_subdirectory(integration)
 if(NEEDLEPICK_BUILD_PERF)
   add_subdirectory(perf)
 endif()

@@ -1,3 +1,5 @@
 add_subdirectory(core)
 add_subdirectory(kinematics)
 add_subdirectory(app)
+add_subdirectory(robot_io)
+add_subdirectory(firmware_sim)

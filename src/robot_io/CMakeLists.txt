@@ -1,0 +1,20 @@
+# The RobotIo interface and CRTK names; firmware_sim builds on this library only.
+add_library(needlepick_robot_io_api
+  robot_io.cc
+  crtk_json.cc)
+target_link_libraries(needlepick_robot_io_api PUBLIC needlepick_core)
+needlepick_target(needlepick_robot_io_api)
+
+# The backends and the factory that picks one from config.
+find_package(Boost 1.81 REQUIRED)
+add_library(needlepick_robot_io
+  dvrk_robot_io.cc
+  sim_robot_io.cc
+  robot_io_config.cc
+  robot_io_factory.cc)
+target_link_libraries(needlepick_robot_io
+  PUBLIC needlepick_robot_io_api needlepick_kinematics needlepick_firmware_sim
+  PRIVATE Boost::headers)
+target_compile_definitions(needlepick_robot_io PRIVATE
+  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
+needlepick_target(needlepick_robot_io)
