@@ -1,0 +1,1 @@
+// Removed once the arm sources exist.

@@ -1,0 +1,1 @@
+# Scene model sources of needlepick_firmware_sim.

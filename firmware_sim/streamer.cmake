@@ -1,0 +1,1 @@
+# Streamer emulation and the firmware_sim executable.

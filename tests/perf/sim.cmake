@@ -1,0 +1,1 @@
+# lock-step simulation benchmark

@@ -1,0 +1,2 @@
+include(arm_tests.cmake)
+include(scene_tests.cmake)

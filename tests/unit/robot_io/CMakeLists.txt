@@ -1,0 +1,2 @@
+include(sim_tests.cmake)
+include(dvrk_tests.cmake)

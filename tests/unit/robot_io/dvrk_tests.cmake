@@ -1,0 +1,1 @@
+# dvrk backend and codec tests
