@@ -104,8 +104,8 @@ std::vector<double> parse_number_list(const std::string& text, const std::string
 std::vector<double> Arguments::numbers(const std::string& name, std::size_t count) const {
   const std::vector<double> v = parse_number_list(required(name), "--" + name);
   if (count != 0 && v.size() != count) {
-    throw usage_error("--" + name + " needs " + std::to_string(count) + " comma-separated numbers, got " +
-                      std::to_string(v.size()));
+    throw usage_error("--" + name + " needs " + std::to_string(count) +
+                      " comma-separated numbers, got " + std::to_string(v.size()));
   }
   return v;
 }
@@ -131,14 +131,14 @@ int dispatch(const std::vector<Subcommand>& commands, const std::vector<std::str
     nlohmann::json list = nlohmann::json::array();
     for (const Subcommand& c : commands) {
       if (c.path.rfind(prefix, 0) == 0) {
-        list.push_back({{"command", "needlepick " + c.path}, {"usage", c.usage},
-                        {"summary", c.summary}});
+        list.push_back(
+            {{"command", "needlepick " + c.path}, {"usage", c.usage}, {"summary", c.summary}});
       }
     }
     return list;
   };
-  const bool wants_help =
-      std::any_of(args.begin(), args.end(), [](const std::string& a) { return a == "--help" || a == "-h"; });
+  const bool wants_help = std::any_of(
+      args.begin(), args.end(), [](const std::string& a) { return a == "--help" || a == "-h"; });
 
   // Longest command path that matches the leading words.
   const Subcommand* match = nullptr;
@@ -177,8 +177,10 @@ int dispatch(const std::vector<Subcommand>& commands, const std::vector<std::str
     return print_error("usage", "unknown command '" + prefix + "': see needlepick --help", 2);
   }
   if (wants_help) {
-    print_json({{"help", {{"command", "needlepick " + match->path}, {"usage", match->usage},
-                          {"summary", match->summary}}}});
+    print_json({{"help",
+                 {{"command", "needlepick " + match->path},
+                  {"usage", match->usage},
+                  {"summary", match->summary}}}});
     return 0;
   }
   try {

@@ -23,6 +23,9 @@ SystemConfig load_system_config(const std::filesystem::path& path) {
     robot.fail("kinematics", "file " + cfg.kinematics_file.string() + " does not exist");
   }
   robot.finish();
+  ConfigReader robot_io = root.optional_object("robot_io");
+  cfg.robot_io = parse_robot_io_config(robot_io, dir);
+  robot_io.finish();
   ConfigReader server = root.optional_object("server");
   cfg.listen = server.string("listen", "127.0.0.1:8080");
   server.finish();

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "core/config.h"
+#include "robot_io/robot_io_config.h"
 
 namespace needlepick::app {
 
@@ -13,6 +14,8 @@ struct SystemConfig {
   std::filesystem::path source;  // the file this was read from
   /// PSM kinematics file. Default: robot/psm_lnd400006.json beside the system file.
   std::filesystem::path kinematics_file;
+  /// Which robot backend and its settings ("robot_io"). Default: the simulated arm.
+  RobotIoConfig robot_io;
   /// Address the API serves on. Default 127.0.0.1:8080.
   std::string listen = "127.0.0.1:8080";
 };

@@ -89,8 +89,8 @@ void ConfigReader::check_header(std::string_view schema_name, int version) {
   const std::string schema = string("$schema");
   if (schema.size() < schema_name.size() ||
       schema.compare(schema.size() - schema_name.size(), schema_name.size(), schema_name) != 0) {
-    fail("$schema", "expected a schema ending in '" + std::string(schema_name) + "', got '" +
-                        schema + "'");
+    fail("$schema",
+         "expected a schema ending in '" + std::string(schema_name) + "', got '" + schema + "'");
   }
   const int found = integer("version", 0, std::numeric_limits<int>::max());
   if (found != version) {

@@ -24,8 +24,7 @@ class LatestValue {
   /// Writer side: publishes a new value, replacing any the reader has not taken yet.
   void write(const T& value) {
     buffers_[back_] = value;
-    const std::uint32_t previous =
-        middle_.exchange(back_ | kFreshBit, std::memory_order_acq_rel);
+    const std::uint32_t previous = middle_.exchange(back_ | kFreshBit, std::memory_order_acq_rel);
     back_ = previous & kIndexMask;
     writes_.fetch_add(1, std::memory_order_relaxed);
   }

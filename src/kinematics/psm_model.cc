@@ -249,8 +249,8 @@ Result<IkSolution> PsmModel::inverse_closed_form(const Pose& X_RK,
 
     // Wrist yaw: the remaining rotation about z6.
     const double yaw_zero = -(yaw_row.theta_rad + yaw_row.offset);
-    const Rotation M = (X_R5 * row_transform(5, yaw_zero)).linear().transpose() * R_RK *
-                       config_.R_6K.transpose();
+    const Rotation M =
+        (X_R5 * row_transform(5, yaw_zero)).linear().transpose() * R_RK * config_.R_6K.transpose();
     q[5] = wrap_angle(std::atan2(M(1, 0), M(0, 0)) + yaw_zero);
 
     Status st = check_limits(q);
@@ -282,10 +282,12 @@ Result<IkSolution> PsmModel::inverse_dls(const Pose& X_RK, const JointPositions&
     const Pose X = forward(q);
     Twist e;
     e << X_RK.translation() - X.translation(), rotation_log(X_RK.linear() * X.linear().transpose());
-    if (e.head<3>().norm() < o.position_tolerance_m && e.tail<3>().norm() < o.rotation_tolerance_rad)
+    if (e.head<3>().norm() < o.position_tolerance_m &&
+        e.tail<3>().norm() < o.rotation_tolerance_rad)
       break;
     const Jacobian J = jacobian_geometric(q);
-    const Eigen::Matrix<double, 6, 6> A = J * J.transpose() + lambda2 * Eigen::Matrix<double, 6, 6>::Identity();
+    const Eigen::Matrix<double, 6, 6> A =
+        J * J.transpose() + lambda2 * Eigen::Matrix<double, 6, 6>::Identity();
     Vector6 dq = J.transpose() * A.ldlt().solve(e);
     // Cap the step (insertion metres weighted x10 like radians/10) so that far seeds do not
     // overshoot into the limits.
@@ -330,9 +332,9 @@ Result<IkSolution> PsmModel::inverse(const Pose& X_RK, const JointPositions& see
   if (cf.status().code() == StatusCode::kInvalidArgument) return cf;
   Result<IkSolution> dls = inverse_dls(X_RK, seed);
   if (dls) return dls;
-  return Status{cf.status().code() == StatusCode::kUnavailable ? dls.status().code()
-                                                                : cf.status().code(),
-                cf.status().message() + "; " + dls.status().message()};
+  return Status{
+      cf.status().code() == StatusCode::kUnavailable ? dls.status().code() : cf.status().code(),
+      cf.status().message() + "; " + dls.status().message()};
 }
 
 }  // namespace needlepick

@@ -35,7 +35,8 @@ Result<OperatingState> parse_operating_state(std::string_view name) {
   for (const auto& [state, n] : kStates) {
     if (n == name) return state;
   }
-  return Status{StatusCode::kInvalidArgument, "unknown operating state '" + std::string(name) + "'"};
+  return Status{StatusCode::kInvalidArgument,
+                "unknown operating state '" + std::string(name) + "'"};
 }
 
 std::string_view state_command_name(StateCommand c) {

@@ -33,7 +33,8 @@ TEST_CASE("SPSC queue moves move-only items", "[core][handoff]") {
   CHECK(**item == 9);
 }
 
-TEST_CASE("SPSC queue stress: two threads, every item once and in order", "[core][handoff][threaded]") {
+TEST_CASE("SPSC queue stress: two threads, every item once and in order",
+          "[core][handoff][threaded]") {
   constexpr std::uint64_t kItems = 200000;
   SpscQueue<std::uint64_t> q(64);
   std::thread producer([&] {
