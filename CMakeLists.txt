@@ -32,6 +32,7 @@ set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
 
 add_subdirectory(src/core)
 add_subdirectory(src/kinematics)
+add_subdirectory(src/vision)
 add_subdirectory(src/robot_io)
 add_subdirectory(firmware_sim)
 add_subdirectory(src/app)

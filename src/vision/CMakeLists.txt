@@ -1,0 +1,1 @@
+# vision library (stereo rig, sources, marker tracking, triangulation, needle pose)
