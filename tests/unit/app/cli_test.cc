@@ -2,6 +2,8 @@
 #include <sys/wait.h>
 
 #include <array>
+#include <filesystem>
+#include <fstream>
 #include <catch2/catch.hpp>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -118,4 +120,46 @@ TEST_CASE("run validates its configuration", "[app][cli]") {
   const Run bad = run("run --config /nonexistent/system.json");
   CHECK(bad.exit_code == 1);
   CHECK(bad.json()["error"]["code"] == "config");
+}
+
+TEST_CASE("calibrate register finds X_RW and flags the outlier", "[app][cli]") {
+  const auto dir = std::filesystem::temp_directory_path();
+  const auto pairs = dir / "needlepick_cli_pairs.json";
+  const auto out = dir / "needlepick_cli_X_RW.yaml";
+  // X_RW: rotation of 90° about z, then a translation; 10 corners of a 10 mm board; pair 4
+  // slipped by 15 mm.
+  nlohmann::json doc = {{"pairs", nlohmann::json::array()}};
+  for (int i = 0; i < 5; ++i) {
+    for (int j = 0; j < 2; ++j) {
+      const double x = 0.01 * i, y = 0.01 * j;
+      double rx = -y + 0.02, ry = x - 0.01, rz = -0.15;
+      if (i == 2 && j == 0) rx += 0.015;
+      doc["pairs"].push_back({{"robot", {rx, ry, rz}}, {"workspace", {x, y, 0.0}}});
+    }
+  }
+  std::ofstream(pairs) << doc.dump();
+  const Run r = run("calibrate register --pairs " + pairs.string() + " --out " + out.string());
+  REQUIRE(r.exit_code == 0);
+  const auto j = r.json();
+  CHECK(j["outliers"] == nlohmann::json({4}));
+  CHECK(j["inliers"] == 9);
+  CHECK(j["rms_m"].get<double>() < 1e-9);
+  CHECK(j["X_RW"][0][1].get<double>() == Approx(-1.0).margin(1e-9));
+  CHECK(j["X_RW"][0][3].get<double>() == Approx(0.02).margin(1e-9));
+  CHECK(std::filesystem::exists(out));
+
+  SECTION("a pairs file with a bad field names it") {
+    std::ofstream(pairs) << R"({"pairs":[{"robot":[0,0],"workspace":[0,0,0]}]})";
+    const Run bad = run("calibrate register --pairs " + pairs.string() + " --out " + out.string());
+    CHECK(bad.exit_code == 1);
+    CHECK_THAT(bad.json()["error"]["message"].get<std::string>(), Catch::Contains("/pairs/0/robot"));
+  }
+  SECTION("too few pairs") {
+    std::ofstream(pairs) << R"({"pairs":[{"robot":[0,0,0],"workspace":[0,0,0]}]})";
+    const Run bad = run("calibrate register --pairs " + pairs.string() + " --out " + out.string());
+    CHECK(bad.exit_code == 1);
+    CHECK_THAT(bad.json()["error"]["message"].get<std::string>(), Catch::Contains("at least 3"));
+  }
+  std::filesystem::remove(pairs);
+  std::filesystem::remove(out);
 }
