@@ -2,8 +2,10 @@
 add_library(needlepick_warnings INTERFACE)
 target_compile_options(needlepick_warnings INTERFACE
   -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Wnon-virtual-dtor
-  -Wold-style-cast -Wcast-align -Woverloaded-virtual -Wnull-dereference -Wdouble-promotion
+  -Wold-style-cast -Wcast-align -Woverloaded-virtual -Wdouble-promotion
   -Wimplicit-fallthrough)
+# -Wnull-dereference is left out: at -O2 GCC 12 reports it inside inlined Boost.Asio and Eigen
+# code (a middle-end warning that system-header rules cannot silence).
 if(NEEDLEPICK_WERROR)
   target_compile_options(needlepick_warnings INTERFACE -Werror)
 endif()

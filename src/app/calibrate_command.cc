@@ -1,8 +1,11 @@
 #include "app/calibrate_command.h"
 
 #include "calibration/absolute_orientation.h"
+#include "calibration/stereo_calibration.h"
 #include "calibration/transform_file.h"
 #include "core/config.h"
+
+#include <iostream>
 
 namespace needlepick::app {
 namespace {
@@ -52,10 +55,83 @@ nlohmann::json register_command(const std::vector<std::string>& raw) {
           {"out", out.string()}};
 }
 
+ChessboardSpec parse_board(const Arguments& args) {
+  ChessboardSpec board;
+  const std::string text = args.required("board");
+  const auto x = text.find('x');
+  try {
+    if (x == std::string::npos) throw std::invalid_argument("no x");
+    std::size_t used_cols = 0, used_rows = 0;
+    board.cols = std::stoi(text.substr(0, x), &used_cols);
+    board.rows = std::stoi(text.substr(x + 1), &used_rows);
+    if (used_cols != x || used_rows != text.size() - x - 1) throw std::invalid_argument("junk");
+  } catch (const std::exception&) {
+    throw usage_error("--board must be COLSxROWS inner corners, e.g. 9x6, got '" + text + "'");
+  }
+  if (board.cols < 2 || board.rows < 2 || board.cols > 100 || board.rows > 100) {
+    throw usage_error("--board: need 2..100 inner corners per side, got '" + text + "'");
+  }
+  const std::vector<double> sq = parse_number_list(args.required("square"), "--square");
+  if (sq.size() != 1 || sq[0] <= 0.0 || sq[0] > 1.0) {
+    throw usage_error("--square must be one length in metres in (0, 1]");
+  }
+  board.square_m = sq[0];
+  return board;
+}
+
+nlohmann::json stereo_command(const std::vector<std::string>& raw) {
+  const Arguments args(raw, {"left", "right", "board", "square", "out", "ros-camera-info"},
+                       {"drop-outliers"});
+  const ChessboardSpec board = parse_board(args);
+  const std::filesystem::path out = args.required("out");
+  const auto left = glob_paths(args.required("left"));
+  const auto right = glob_paths(args.required("right"));
+  if (left.empty()) throw usage_error("--left: no file matches '" + args.required("left") + "'");
+  if (right.empty()) throw usage_error("--right: no file matches '" + args.required("right") + "'");
+  if (left.size() != right.size()) {
+    throw usage_error("--left matches " + std::to_string(left.size()) + " files but --right " +
+                      std::to_string(right.size()) + ": images must come in pairs");
+  }
+  std::vector<StereoImagePair> pairs;
+  for (std::size_t i = 0; i < left.size(); ++i) pairs.push_back({left[i], right[i]});
+  StereoCalibrationOptions options;
+  options.drop_outlier_views = args.has("drop-outliers");
+  std::cerr << "calibrate stereo: " << pairs.size() << " pairs, board " << board.cols << "x"
+            << board.rows << ", square " << board.square_m << " m\n";
+  const Result<StereoCalibration> c = calibrate_stereo(pairs, board, options);
+  if (!c) throw status_error(c.status());
+  save_stereo_calibration(out, *c, board);
+  if (const auto dir = args.optional("ros-camera-info")) save_ros_camera_info(*dir, *c);
+
+  nlohmann::json views = nlohmann::json::array();
+  for (const ViewReport& v : c->views) {
+    nlohmann::json j = {{"left", v.left}, {"right", v.right}, {"used", v.used}};
+    if (!v.rejected_reason.empty()) j["rejected_reason"] = v.rejected_reason;
+    if (v.used || v.outlier) {
+      j["error_left_px"] = v.error_left_px;
+      j["error_right_px"] = v.error_right_px;
+      j["outlier"] = v.outlier;
+    }
+    views.push_back(j);
+  }
+  return {{"pairs_used", c->pairs_used},       {"rms_px", c->rms_px},
+          {"rms_left_px", c->rms_left_px},     {"rms_right_px", c->rms_right_px},
+          {"baseline_m", c->baseline_m()},     {"image_size", {c->image_size.width, c->image_size.height}},
+          {"views", views},                    {"out", out.string()}};
+}
+
 }  // namespace
 
 std::vector<Subcommand> calibrate_commands() {
   return {
+      {"calibrate stereo",
+       "needlepick calibrate stereo --left GLOB --right GLOB --board COLSxROWS --square METRES "
+       "--out FILE [--drop-outliers] [--ros-camera-info DIR]",
+       "Stereo endoscope calibration from chessboard pairs (OpenCV: per-camera calibrateCamera, "
+       "stereoCalibrate, stereoRectify); reports RMS per camera and pair, per-view errors and "
+       "outlier views, baseline; writes OpenCV YAML (K1 D1 K2 D2 R T E F R1 R2 P1 P2 Q "
+       "image_size).",
+       stereo_command},
       {"calibrate register",
        "needlepick calibrate register --pairs FILE --out FILE [--inlier-threshold METRES]",
        "Robot base vs workspace X_RW from tool-tip/board-corner pairs "

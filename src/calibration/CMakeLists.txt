@@ -1,6 +1,7 @@
-find_package(OpenCV 4.6 REQUIRED COMPONENTS core)
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 add_library(needlepick_calibration
   absolute_orientation.cc
+  stereo_calibration.cc
   transform_file.cc)
 target_include_directories(needlepick_calibration PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_include_directories(needlepick_calibration SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

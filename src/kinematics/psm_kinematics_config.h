@@ -32,10 +32,11 @@ struct DhRow {
 
 /// Safety rules around the remote centre of motion (dVRK conventions).
 struct RcmRules {
-  /// IK refuses solutions whose insertion joint is below this, keeping the roll axis (frame 4)
-  /// this far past the RCM. Unit: m. Default 0.045.
+  /// IK refuses solutions whose insertion joint q3 is below this. As in the dVRK, the rule is
+  /// on the joint value: with L_tool - L_rcc = -15.6 mm, q3 = 45 mm puts the frame-4 origin
+  /// 29.4 mm and the jaw tip ~49 mm past the RCM. Unit: m. Default 0.045.
   double min_insertion_ik_m = 0.045;
-  /// Cartesian control is refused while the measured insertion is below this. Unit: m.
+  /// Cartesian control is refused while the measured insertion joint is below this. Unit: m.
   /// Default 0.043.
   double min_insertion_cartesian_m = 0.043;
   /// IK fails for goals (frame K) closer than this to the RCM. Unit: m. Default 0.001.

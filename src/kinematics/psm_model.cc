@@ -172,13 +172,15 @@ std::vector<ArmSolution> PsmModel::arm_solutions(const Vector3& p) const {
   const double r = p.norm();
   const double rho = std::hypot(p.x(), p.z());
   std::vector<ArmSolution> out;
-  auto add = [&](const char* name, double q1, double q2, double s) {
+  auto add = [&](const std::string& name, double q1, double q2, double s) {
     out.push_back({name, wrap_angle(q1), wrap_angle(q2), s - shaft_offset});
-    std::string twin = std::string(name) + "'";
+    const std::string twin = name.back() == '\'' ? name.substr(0, name.size() - 1) : name + "'";
     out.push_back({twin, wrap_angle(q1 + kPi), wrap_angle(kPi - q2), s - shaft_offset});
   };
-  add("A", std::atan2(p.x(), -p.z()), std::atan2(-p.y(), rho), r);
-  add("B", std::atan2(-p.x(), p.z()), std::atan2(p.y(), rho), -r);
+  // Named as in the paper: θ^B inserts the instrument (+|p|) and is the one within limits;
+  // θ^A (pitch + π, insertion -|p|) is our "A", its twin "A'".
+  add("B", std::atan2(p.x(), -p.z()), std::atan2(-p.y(), rho), r);
+  add("A'", std::atan2(-p.x(), p.z()), std::atan2(p.y(), rho), -r);
   return out;
 }
 

@@ -27,15 +27,16 @@ struct IkSolution {
   double position_error_m = 0.0;
   double rotation_error_rad = 0.0;
   IkMethod method = IkMethod::kClosedForm;
-  /// Closed form: which analytic branch was used ("A", "A'", "B", "B'"); DLS: empty.
+  /// Closed form: which analytic branch was used ("B" within limits; "B'", "A", "A'"); DLS: empty.
   std::string branch;
   /// DLS iterations (0 for the closed form).
   int iterations = 0;
 };
 
 /// The analytic solutions of the first three joints for a wrist point (frame 4 origin) at
-/// `p_R` (paper eq. for θ^A and θ^B, in atan2 form). Branch A/B put the insertion at +|p| /
-/// -|p|; the primed twins are the same shaft line reached with yaw+π and pitch mirrored.
+/// `p_R` (paper eq. for θ^A and θ^B, in atan2 form). As in the paper, branch B inserts the
+/// instrument (+|p|) and is the one within limits; branch A reaches the same shaft line with
+/// the insertion reversed and the pitch mirrored (θ2 + π). Each has a primed twin with yaw + π.
 struct ArmSolution {
   std::string branch;
   double outer_yaw_rad = 0.0;

@@ -118,7 +118,7 @@ TEST_CASE("Closed-form IK round trip: FK(IK(FK(q))) = FK(q)", "[kinematics][prop
   const Pose Xs = model().forward(s->joints);
   CHECK(position_error(X, Xs) < 1e-6);
   CHECK(rotation_error(X, Xs) < 1e-6);
-  CHECK(s->branch == "A");
+  CHECK(s->branch == "B");
   // Within limits, the solution is the original joints (the roll equals q mod 2π).
   for (int i = 0; i < kPsmJointCount; ++i) {
     if (i == kRollJoint) {
@@ -174,8 +174,8 @@ TEST_CASE("Both analytic branches reproduce the wrist point", "[kinematics][prop
     CHECK((model().frames(qa)[3].translation() - p4).norm() < 1e-9);
     if (model().check_limits(qa).is_ok() && model().check_rcm(qa).is_ok()) ++within_limits;
   }
-  // Only branch A keeps the instrument inserted and within the yaw/pitch limits (the paper's
-  // "the solution within joint limits is used").
+  // Only branch B keeps the instrument inserted and within the yaw/pitch limits (the paper's
+  // "the solution B was selected in order to respect joints limit").
   CHECK(within_limits == 1);
 }
 
