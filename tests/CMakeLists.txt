@@ -1,5 +1,8 @@
 # Catch2 v2 (Debian package) through CTest. One executable per module, mirroring src/.
 add_library(needlepick_catch_main STATIC catch_main.cc)
+
+# Everything the TSan stage runs: the tests labelled "threaded".
+add_custom_target(needlepick_threaded_tests)
 target_link_libraries(needlepick_catch_main PUBLIC Catch2::Catch2)
 
 # needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <labels>])
@@ -14,6 +17,9 @@ function(needlepick_add_test)
   needlepick_target(${T_NAME})
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}")
+  if("threaded" IN_LIST T_LABELS)
+    add_dependencies(needlepick_threaded_tests ${T_NAME})
+  endif()
 endfunction()
 
 add_subdirectory(unit)

@@ -1,1 +1,13 @@
-# firmware_sim scene tests
+# firmware_sim scene tests: needle geometry, workspace, assistant motion, grasp model and
+# outcome, scene config and the scene itself.
+needlepick_add_test(NAME firmware_sim_scene_test
+  SOURCES
+    assistant_motion_test.cc
+    grasp_model_test.cc
+    grasp_outcome_test.cc
+    needle_test.cc
+    scene_config_test.cc
+    scene_test.cc
+    workspace_test.cc
+  LIBS needlepick_firmware_sim
+  LABELS unit)
