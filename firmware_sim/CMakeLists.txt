@@ -9,3 +9,4 @@ needlepick_target(needlepick_firmware_sim)
 include(arm.cmake)       # arm dynamics, PID, state machine, judge
 include(scene.cmake)     # needle, markers, assistant grasper, grasp model
 include(streamer.cmake)  # sawSocketStreamer emulation and the firmware_sim executable
+include(renderer.cmake)  # stereo endoscope renderer and the synthetic StereoSource

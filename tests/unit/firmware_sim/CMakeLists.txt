@@ -1,2 +1,3 @@
 include(arm_tests.cmake)
 include(scene_tests.cmake)
+include(renderer_tests.cmake)

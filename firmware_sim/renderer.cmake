@@ -1,0 +1,1 @@
+# Stereo endoscope renderer (library needlepick_firmware_renderer) and the synthetic StereoSource.
