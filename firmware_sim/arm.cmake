@@ -1,2 +1,5 @@
-# Arm: sources of needlepick_firmware_sim (psm_arm, judge, arm config).
-target_sources(needlepick_firmware_sim PRIVATE arm_placeholder.cc)
+# Arm: sources of needlepick_firmware_sim (simulated PSM, safety judge, their config).
+target_sources(needlepick_firmware_sim PRIVATE
+  arm_config.cc
+  judge.cc
+  psm_arm.cc)

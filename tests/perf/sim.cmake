@@ -1,1 +1,5 @@
-# lock-step simulation benchmark
+# Lock-step simulation benchmark: 60 s of simulated time of the sim backend at 1 kHz; prints one
+# JSON object (wall time, speed-up factor, servo tracking error). Lands in build/bin.
+add_executable(lockstep_bench lockstep_bench.cc)
+target_link_libraries(lockstep_bench PRIVATE needlepick_robot_io)
+needlepick_target(lockstep_bench)

@@ -1,0 +1,184 @@
+// Typed configuration of the simulated dVRK arm and its safety judge: the "arm" and "judge"
+// sections of config/firmware_sim.json (schema config/schemas/firmware_sim.schema.json). The file
+// may also hold a "scene" section, which belongs to the scene model and is skipped here.
+// Every value is SI (rad, m, s, kg, N, N·m) unless its name carries a unit suffix.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/config.h"
+#include "core/frames.h"
+#include "core/joints.h"
+#include "kinematics/psm_kinematics_config.h"
+
+namespace needlepick::firmware_sim {
+
+/// Axes of the simulated arm: the six PSM joints in dVRK order, then the jaw.
+inline constexpr int kArmAxisCount = kPsmJointCount + 1;
+inline constexpr int kJawAxis = kPsmJointCount;
+using AxisVector = Eigen::Matrix<double, kArmAxisCount, 1>;
+
+/// dVRK names of the axes, as in sawIntuitiveResearchKit's PSM configuration.
+inline constexpr std::array<std::string_view, kArmAxisCount> kAxisNames{
+    "outer_yaw",       "outer_pitch", "outer_insertion", "outer_roll", "outer_wrist_pitch",
+    "outer_wrist_yaw", "jaw"};
+
+/// Dynamics, PID, sensing and motion limits of one axis. Units: rad, rad/s, N·m, kg·m² for the
+/// revolute axes; m, m/s, N, kg for the insertion.
+///
+/// The plant is J·q̈ = u − b·q̇ − f_c·sgn(q̇) (Karnopp stick-slip: at rest it sticks while |u| ≤
+/// f_c), integrated in `plant_substeps` per PID tick with u held. The PID is dVRK's:
+/// u = sat(Kp·(q_sp − q_meas) + Kd·(q̇_sp − q̇_meas)). J is chosen for each axis so that the dVRK
+/// gains give a damping ratio ζ = (Kd + b) / (2·√(Kp·J)) of about 1 (no overshoot to speak of)
+/// and a natural frequency ω = √(Kp/J) of 39–133 rad/s, far below the Nyquist limit of
+/// the 1500 Hz loop (ω·Δt ≤ 0.09).
+struct AxisConfig {
+  /// PID proportional gain. N·m/rad (N/m). Defaults (dVRK): yaw 120, pitch 120, insertion 6000,
+  /// roll/wrist/jaw 6.
+  double p_gain = 120.0;
+  /// PID derivative gain. N·m·s/rad (N·s/m). Defaults (dVRK): yaw 6, pitch 5, insertion 200,
+  /// roll/wrist/jaw 0.09.
+  double d_gain = 6.0;
+  /// Reflected inertia. kg·m² (kg). Defaults: yaw 0.08 (ζ 0.98, ω 39 rad/s), pitch 0.055
+  /// (ζ 0.98, ω 47 rad/s), insertion 1.8 (ζ 0.99, ω 58 rad/s), roll/wrist/jaw 3.4e-4 (ζ 1.0,
+  /// ω 133 rad/s).
+  double inertia = 0.08;
+  /// Viscous friction b. N·m·s/rad (N·s/m). Defaults: yaw/pitch 0.05, insertion 5,
+  /// roll/wrist/jaw 1e-3.
+  double viscous_friction = 0.05;
+  /// Coulomb friction f_c; it bounds the steady-state error by f_c/Kp. N·m (N). Defaults:
+  /// yaw/pitch 0.02, insertion 0.3, roll/wrist/jaw 2e-4.
+  double coulomb_friction = 0.02;
+  /// Effort saturation of the amplifier. N·m (N). Defaults: yaw/pitch 4, insertion 40,
+  /// roll/wrist/jaw 0.3.
+  double effort_limit = 4.0;
+  /// PID tracking-error tolerance: |q_sp − q_meas| above it turns the PID off and faults.
+  /// rad (m). Defaults (dVRK): yaw/pitch 0.5, insertion 0.05, roll/wrist/jaw 0.6.
+  double tracking_tolerance = 0.5;
+  /// Encoder resolution: measured positions are multiples of it. rad (m). Defaults: yaw/pitch
+  /// 1e-5, insertion 1e-6, roll/wrist/jaw 5e-5.
+  double encoder_resolution = 1e-5;
+  /// Standard deviation of the white noise added before quantisation. rad (m). Defaults:
+  /// yaw/pitch 5e-6, insertion 5e-7, roll/wrist/jaw 2e-5.
+  double position_noise = 5e-6;
+  /// Standard deviation of the noise on the measured velocity, which stands in for the FPGA's
+  /// encoder-period velocity estimate. rad/s (m/s). Defaults: yaw/pitch 1e-4, insertion 1e-5,
+  /// roll/wrist/jaw 5e-4.
+  double velocity_noise = 1e-4;
+  /// move_jp velocity limit. rad/s (m/s). Defaults (dVRK): yaw/pitch 90°/s, insertion 0.2,
+  /// roll/wrist/jaw 1080°/s.
+  double move_velocity_limit = 1.5707963267948966;
+  /// move_jp acceleration limit. rad/s² (m/s²). Defaults (dVRK): yaw/pitch 90°/s², insertion
+  /// 0.2, roll/wrist/jaw 720°/s².
+  double move_acceleration_limit = 1.5707963267948966;
+};
+
+/// The default AxisConfig of each axis (index as kAxisNames).
+AxisConfig default_axis_config(int axis);
+
+/// Optional error between the arm's true kinematics and the nominal model, as on a real dVRK
+/// (joint offsets from homing, cable stretch on the insertion). Sampled once from the seed:
+/// q_true = q_encoder + offset, and for the insertion q_true = (1 + scale)·q_encoder + offset.
+struct KinematicErrorConfig {
+  /// Off by default: the true tool pose is then exactly FK of the encoder readings.
+  bool enabled = false;
+  /// Standard deviation of each joint's offset. rad (m for the insertion). Default
+  /// [0.003, 0.003, 0.001, 0.005, 0.005, 0.005].
+  std::array<double, kPsmJointCount> joint_offset_std{0.003, 0.003, 0.001, 0.005, 0.005, 0.005};
+  /// Standard deviation of the relative insertion scale error (cable stretch). Default 0.005.
+  double insertion_scale_std = 0.005;
+};
+
+/// The simulated PSM: its loop rate, timing of the state machine and per-axis parameters.
+struct ArmConfig {
+  /// PSM kinematics file; empty means default_psm_kinematics_path(). A relative path in the
+  /// file is resolved against the config file's directory. Default empty.
+  std::filesystem::path kinematics_file;
+  /// IO/PID loop rate. Hz. Default 1500 (dVRK).
+  int pid_rate_hz = 1500;
+  /// Plant integration steps per PID tick. Default 4.
+  int plant_substeps = 4;
+  /// PC↔controller watchdog: with no message for longer than this while powered, the arm powers
+  /// off and faults "watchdog". s. Default 0.030 (dVRK).
+  double watchdog_timeout_s = 0.030;
+  /// Time from `enable` to ENABLED (amplifiers powering, brakes releasing). s. Default 0.4.
+  double power_on_time_s = 0.4;
+  /// Joints the arm starts at, powered off. Default all zero (tool retracted into the cannula).
+  std::array<double, kPsmJointCount> initial_joints{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  /// Jaw angle the arm starts at. rad. Default 0.
+  double initial_jaw_rad = 0.0;
+  /// Goal of `home`: dVRK's zero pose with the tool 5 cm past the RCM, out of the cannula and
+  /// past the 43 mm Cartesian minimum. Default [0, 0, 0.05, 0, 0, 0].
+  std::array<double, kPsmJointCount> home_joints{0.0, 0.0, 0.05, 0.0, 0.0, 0.0};
+  /// Jaw goal of `home`. rad. Default 0.
+  double home_jaw_rad = 0.0;
+  /// servo_jp velocity feed-forward is the difference of consecutive goals over their interval;
+  /// goals further apart than this carry no feed-forward (a new stream or a jump). s.
+  /// Default 0.02.
+  double servo_feedforward_max_gap_s = 0.02;
+  /// Per-axis parameters, index as kAxisNames.
+  std::array<AxisConfig, kArmAxisCount> axes = default_axes();
+  KinematicErrorConfig kinematic_error;
+
+  static std::array<AxisConfig, kArmAxisCount> default_axes();
+};
+
+/// A forbidden half-space for the instrument tip, in frame R. The normal points out of the
+/// solid (e.g. up out of a checkerboard, into the free workspace); the tip is inside the
+/// forbidden half-space when n·(p − point) < 0, with penetration depth −n·(p − point).
+struct ForbiddenHalfSpace {
+  /// A point on the plane. m, frame R.
+  Vector3 p_R_point = Vector3::Zero();
+  /// Outward unit normal, frame R (normalised on load).
+  Vector3 n_R_outward = Vector3::UnitZ();
+};
+
+/// What the safety judge treats as unsafe, and how much it keeps.
+struct JudgeConfig {
+  /// Setpoint speed limits per axis for servo_jp/jaw_servo_jp streams. rad/s (m/s). Defaults:
+  /// the dVRK move limits (yaw/pitch 90°/s, insertion 0.2 m/s, roll/wrist/jaw 1080°/s).
+  std::array<double, kArmAxisCount> velocity_limits{
+      1.5707963267948966, 1.5707963267948966, 0.2, 18.84955592153876, 18.84955592153876,
+      18.84955592153876,  18.84955592153876};
+  /// Relative slack on the speed limits before a step counts. Default 0.05.
+  double velocity_tolerance = 0.05;
+  /// A setpoint step is judged over the time since the previous setpoint change, but over no
+  /// more than this, so a jump after a long hold still counts as a jump. s. Default 0.01.
+  double step_window_s = 0.01;
+  /// How many events are kept with their details (all are counted). Default 32.
+  int max_events = 32;
+  /// Forbidden half-spaces for the tip T. Default none (the scene wires the workspace planes).
+  std::vector<ForbiddenHalfSpace> workspace_planes;
+};
+
+/// The whole firmware_sim file as far as the arm is concerned.
+struct FirmwareSimConfig {
+  ArmConfig arm;
+  JudgeConfig judge;
+};
+
+/// Parses a firmware_sim document (`file` names it in errors; relative paths resolve against
+/// `base_dir`). Throws ConfigError naming the file and field.
+FirmwareSimConfig parse_firmware_sim_config(const nlohmann::json& doc, const std::string& file,
+                                            const std::filesystem::path& base_dir);
+/// Reads and parses a firmware_sim file.
+FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path);
+
+/// The "arm" and "judge" sections on their own, for callers that read the file themselves.
+ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& base_dir);
+JudgeConfig parse_judge_config(ConfigReader& section);
+
+/// The kinematics the arm config names (default_psm_kinematics_path() when it names none).
+PsmKinematicsConfig load_arm_kinematics(const ArmConfig& arm);
+/// Checks the arm's initial and home joints against the kinematic limits; throws ConfigError
+/// naming `file` and the field (/arm/initial_joints/2, ...).
+void check_arm_against_kinematics(const ArmConfig& arm, const PsmKinematicsConfig& kinematics,
+                                  const std::string& file);
+
+}  // namespace needlepick::firmware_sim

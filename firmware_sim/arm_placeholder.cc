@@ -1,1 +1,0 @@
-// Removed once the arm sources exist.
