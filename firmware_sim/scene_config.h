@@ -53,9 +53,9 @@ struct CameraConfig {
 /// the held wire, y_G = z_G x x_G. The held wire point lies in the middle of the jaws; the shaft
 /// is a cylinder from the jaw hinge (jaw_length behind the tip) back along -z_G.
 struct AssistantGrasperConfig {
-  /// Where it holds the needle, as a fraction of the arc from the tip. Default 0.95 (near the
-  /// tail, clear of the markers).
-  double hold_fraction = 0.95;
+  /// Where it holds the needle, as a fraction of the arc from the tip. Default 0.25: between the
+  /// tip and middle marker bands, clear of every band and of the planned grasp point (2/3).
+  double hold_fraction = 0.25;
   /// Direction of the jaws (z_G) in the Frenet frame (t, n, b = z_N) of the held point:
   /// z_G = cos(el) * (cos(az) * n + sin(az) * t) + sin(el) * b. The default elevation brings the
   /// shaft from outside the circle and from the side z_N points to (the camera's).

@@ -1,1 +1,23 @@
-# vision library (stereo rig, sources, marker tracking, triangulation, needle pose)
+# vision library: stereo rig, stereo sources, marker detection and tracking, triangulation,
+# needle pose estimation, and the Perception step that chains them (DESIGN A2).
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d videoio imgcodecs video)
+
+add_library(needlepick_vision
+  image_sequence_stereo_source.cc
+  marker_detector.cc
+  marker_tracker.cc
+  needle_estimator.cc
+  needle_model.cc
+  perception.cc
+  stereo_rig.cc
+  stereo_source.cc
+  triangulator.cc
+  video_stereo_source.cc
+  vision_config.cc)
+target_include_directories(needlepick_vision PUBLIC ${CMAKE_SOURCE_DIR}/src)
+# OpenCV headers are system headers so that their warnings do not fail our -Werror build.
+target_include_directories(needlepick_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(needlepick_vision PUBLIC needlepick_core ${OpenCV_LIBS})
+target_compile_definitions(needlepick_vision PRIVATE
+  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
+needlepick_target(needlepick_vision)

@@ -49,6 +49,7 @@ TEST_CASE("Arc length, tangent and normal agree with the sampled curve",
   NeedleConfig config;
   config.arc_fraction = GENERATE(0.25, 3.0 / 8.0, 0.5, 5.0 / 8.0, 1.0);
   config.arc_length_m = GENERATE(0.017, 0.026, 0.040);
+  config.marker_fractions = {0.1, 0.45, 0.9};  // bands that fit on the shortest needle
   const Needle needle(config);
   CHECK(needle.radius() * needle.arc_angle() == Approx(config.arc_length_m).epsilon(1e-12));
 

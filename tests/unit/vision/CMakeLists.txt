@@ -1,1 +1,11 @@
-# vision tests
+needlepick_add_test(NAME vision_test
+  SOURCES
+    synthetic_scene.cc
+    stereo_rig_test.cc
+    triangulator_test.cc
+    marker_detector_test.cc
+    perception_test.cc
+    needle_estimator_test.cc
+    stereo_source_test.cc
+    vision_config_test.cc
+  LIBS needlepick_vision LABELS unit)

@@ -1,0 +1,200 @@
+#include "vision/marker_detector.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+#include <string>
+
+namespace needlepick {
+namespace {
+
+void require(bool ok, const char* field, const char* problem) {
+  if (!ok) throw std::invalid_argument(std::string("marker detector: ") + field + ": " + problem);
+}
+
+// Morphology on a view of a larger buffer must not read the stale pixels around the view; with
+// the default border value the window edge neither erodes nor dilates the mask, so a blob cut by
+// the window still touches its edge and is re-measured.
+constexpr int kIsolatedBorder = cv::BORDER_CONSTANT | cv::BORDER_ISOLATED;
+
+}  // namespace
+
+MarkerDetector::MarkerDetector(const MarkerDetectorConfig& config) : config_(config) {
+  require(config.hue_min_deg >= 0.0 && config.hue_max_deg <= 360.0 &&
+              config.hue_min_deg < config.hue_max_deg,
+          "hue_min_deg/hue_max_deg", "need 0 <= min < max <= 360");
+  require(config.saturation_min >= 0.0 && config.saturation_max <= 1.0 &&
+              config.saturation_min < config.saturation_max,
+          "saturation_min/saturation_max", "need 0 <= min < max <= 1");
+  require(config.value_min >= 0.0 && config.value_max <= 1.0 && config.value_min < config.value_max,
+          "value_min/value_max", "need 0 <= min < max <= 1");
+  require(config.open_kernel_px >= 0 && config.open_kernel_px <= 15, "open_kernel_px",
+          "must be in [0, 15]");
+  require(config.close_kernel_px >= 0 && config.close_kernel_px <= 15, "close_kernel_px",
+          "must be in [0, 15]");
+  require(config.min_area_px >= 1.0 && config.min_area_px < config.max_area_px,
+          "min_area_px/max_area_px", "need 1 <= min < max");
+  require(config.min_fill_ratio >= 0.0 && config.min_fill_ratio <= 1.0, "min_fill_ratio",
+          "must be in [0, 1]");
+  require(config.max_elongation >= 1.0, "max_elongation", "must be >= 1");
+  require(config.min_greenness >= 0.0 && config.min_greenness < 1.0, "min_greenness",
+          "must be in [0, 1)");
+  require(config.max_blobs >= 1 && config.max_blobs <= 64, "max_blobs", "must be in [1, 64]");
+
+  // OpenCV stores 8-bit hue as degrees / 2 and saturation, value on 0..255.
+  hsv_low_ =
+      cv::Scalar(std::floor(config.hue_min_deg / 2.0), std::ceil(config.saturation_min * 255.0),
+                 std::ceil(config.value_min * 255.0));
+  hsv_high_ =
+      cv::Scalar(std::ceil(config.hue_max_deg / 2.0), std::floor(config.saturation_max * 255.0),
+                 std::floor(config.value_max * 255.0));
+  if (config.open_kernel_px > 1) {
+    open_kernel_ = cv::getStructuringElement(
+        cv::MORPH_RECT, cv::Size(config.open_kernel_px, config.open_kernel_px));
+  }
+  if (config.close_kernel_px > 1) {
+    close_kernel_ = cv::getStructuringElement(
+        cv::MORPH_RECT, cv::Size(config.close_kernel_px, config.close_kernel_px));
+  }
+}
+
+void MarkerDetector::ensure_buffers(cv::Size size) {
+  hsv_.create(size, CV_8UC3);
+  mask_.create(size, CV_8UC1);
+  mask_tmp_.create(size, CV_8UC1);
+  labels_.create(size, CV_32SC1);
+}
+
+void MarkerDetector::detect(const cv::Mat& bgr, std::vector<MarkerBlob>& out) {
+  CV_Assert(bgr.type() == CV_8UC3);
+  ensure_buffers(bgr.size());
+  out.clear();
+  detect_roi(bgr, cv::Rect(0, 0, bgr.cols, bgr.rows), out, nullptr);
+  std::sort(out.begin(), out.end(),
+            [](const MarkerBlob& a, const MarkerBlob& b) { return a.area_px > b.area_px; });
+  if (out.size() > static_cast<std::size_t>(config_.max_blobs)) {
+    out.resize(static_cast<std::size_t>(config_.max_blobs));
+  }
+}
+
+void MarkerDetector::detect_in_windows(const cv::Mat& bgr, const std::vector<cv::Rect>& windows,
+                                       std::vector<MarkerBlob>& out) {
+  CV_Assert(bgr.type() == CV_8UC3);
+  ensure_buffers(bgr.size());
+  out.clear();
+  const cv::Rect image(0, 0, bgr.cols, bgr.rows);
+  for (const cv::Rect& window : windows) {
+    const cv::Rect roi = window & image;
+    if (roi.area() == 0) continue;
+    scratch_.clear();
+    clipped_.clear();
+    if (detect_roi(bgr, roi, scratch_, &clipped_)) {
+      // Re-measure in a window that contains every clipped blob with room to spare.
+      cv::Rect grown = roi;
+      for (const cv::Rect& b : clipped_) {
+        const int margin = std::max(b.width, b.height);
+        grown |= cv::Rect(b.x - margin, b.y - margin, b.width + 2 * margin, b.height + 2 * margin);
+      }
+      grown &= image;
+      scratch_.clear();
+      detect_roi(bgr, grown, scratch_, nullptr);
+    }
+    for (const MarkerBlob& blob : scratch_) {
+      const bool duplicate = std::any_of(out.begin(), out.end(), [&](const MarkerBlob& o) {
+        const cv::Point2d d = o.centroid_px - blob.centroid_px;
+        return d.dot(d) < 1.0;
+      });
+      if (!duplicate) out.push_back(blob);
+    }
+  }
+}
+
+bool MarkerDetector::detect_roi(const cv::Mat& bgr, const cv::Rect& roi,
+                                std::vector<MarkerBlob>& out, std::vector<cv::Rect>* clipped) {
+  const cv::Mat image = bgr(roi);
+  cv::Mat hsv = hsv_(roi);
+  cv::Mat mask = mask_(roi);
+  cv::Mat tmp = mask_tmp_(roi);
+  cv::Mat labels = labels_(roi);
+  cv::cvtColor(image, hsv, cv::COLOR_BGR2HSV);
+  cv::inRange(hsv, hsv_low_, hsv_high_, mask);
+  if (!open_kernel_.empty()) {
+    cv::morphologyEx(mask, tmp, cv::MORPH_OPEN, open_kernel_, cv::Point(-1, -1), 1, kIsolatedBorder,
+                     cv::morphologyDefaultBorderValue());
+    tmp.copyTo(mask);
+  }
+  if (!close_kernel_.empty()) {
+    cv::morphologyEx(mask, tmp, cv::MORPH_CLOSE, close_kernel_, cv::Point(-1, -1), 1,
+                     kIsolatedBorder, cv::morphologyDefaultBorderValue());
+    tmp.copyTo(mask);
+  }
+  const int count = cv::connectedComponentsWithStats(mask, labels, stats_, centroids_, 8, CV_32S);
+  bool any_clipped = false;
+  for (int label = 1; label < count; ++label) {
+    const int* s = stats_.ptr<int>(label);
+    const double area = s[cv::CC_STAT_AREA];
+    if (area < config_.min_area_px || area > config_.max_area_px) continue;
+    const cv::Rect box(s[cv::CC_STAT_LEFT], s[cv::CC_STAT_TOP], s[cv::CC_STAT_WIDTH],
+                       s[cv::CC_STAT_HEIGHT]);
+    if (area < config_.min_fill_ratio * box.area()) continue;
+    if (clipped != nullptr) {
+      // An edge of the roi that is not an edge of the image cuts the blob.
+      const bool cut = (box.x == 0 && roi.x > 0) || (box.y == 0 && roi.y > 0) ||
+                       (box.x + box.width == roi.width && roi.x + roi.width < bgr.cols) ||
+                       (box.y + box.height == roi.height && roi.y + roi.height < bgr.rows);
+      if (cut) {
+        clipped->push_back(box + roi.tl());
+        any_clipped = true;
+        continue;
+      }
+    }
+    // Greenness-weighted moments: OpenCV's component centroids weight every mask pixel
+    // equally, which throws away the sub-pixel information in the blurred, anti-aliased band
+    // edges. Shape moments stay unweighted so the elongation gate does not depend on shading.
+    double w_sum = 0.0, wx = 0.0, wy = 0.0;
+    double n = 0.0, sx = 0.0, sy = 0.0, sxx = 0.0, syy = 0.0, sxy = 0.0;
+    for (int y = box.y; y < box.y + box.height; ++y) {
+      const int* lab = labels.ptr<int>(y);
+      const cv::Vec3b* px = image.ptr<cv::Vec3b>(y);
+      for (int x = box.x; x < box.x + box.width; ++x) {
+        if (lab[x] != label) continue;
+        const int g = px[x][1];
+        const int other = std::max(px[x][0], px[x][2]);
+        const double w = g > other ? static_cast<double>(g - other) : 0.0;
+        w_sum += w;
+        wx += w * x;
+        wy += w * y;
+        n += 1.0;
+        sx += x;
+        sy += y;
+        sxx += static_cast<double>(x) * x;
+        syy += static_cast<double>(y) * y;
+        sxy += static_cast<double>(x) * y;
+      }
+    }
+    const double greenness = w_sum / (255.0 * n);
+    if (greenness < config_.min_greenness || w_sum <= 0.0) continue;
+    const double mx = sx / n, my = sy / n;
+    const double cxx = sxx / n - mx * mx + 1.0 / 12.0;  // + pixel footprint variance
+    const double cyy = syy / n - my * my + 1.0 / 12.0;
+    const double cxy = sxy / n - mx * my;
+    const double half_trace = 0.5 * (cxx + cyy);
+    const double disc = std::sqrt(std::max(0.0, 0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy));
+    const double lambda_max = half_trace + disc;
+    const double lambda_min = std::max(half_trace - disc, 1e-6);
+    const double elongation = std::sqrt(lambda_max / lambda_min);
+    if (elongation > config_.max_elongation) continue;
+
+    MarkerBlob blob;
+    blob.centroid_px = cv::Point2d(roi.x + wx / w_sum, roi.y + wy / w_sum);
+    blob.area_px = area;
+    blob.bbox = box + roi.tl();
+    blob.greenness = greenness;
+    blob.elongation = elongation;
+    out.push_back(blob);
+  }
+  return any_clipped;
+}
+
+}  // namespace needlepick

@@ -1,0 +1,157 @@
+// Stereo tracking-by-detection of the three needle markers (DESIGN A2, issue 4).
+//
+// Automatic mode: a full-image search initialises; afterwards each marker in each eye is
+// predicted by a constant-velocity Kalman filter (cv::KalmanFilter) and detected only inside its
+// predicted window. Identities come from the needle geometry: candidate left/right pairs are
+// matched by the epipolar constraint, triangulated, and the triple (or pair) whose pairwise
+// distances match the model's tip–middle, middle–tail and tip–tail distances wins; the model's
+// unequal gaps make tip and tail distinguishable. A frame with one marker hidden keeps the other
+// two identities (coasting tracks in tracking mode; 3D continuity with the last positions in a
+// full search). Whenever a marker is lost, or the windowed result is geometrically inconsistent,
+// the next search covers whole images, so a reappearing marker is recovered on the next frame.
+//
+// Manual mode (the paper's procedure): tracking starts from user ROIs, identities are the ROI
+// labels, and lost markers are searched in windows grown around their last position, never in
+// the whole image.
+#pragma once
+
+#include <array>
+#include <opencv2/video/tracking.hpp>
+#include <string>
+#include <vector>
+
+#include "core/time.h"
+#include "vision/marker_detector.h"
+#include "vision/needle_model.h"
+#include "vision/stereo_observation.h"
+#include "vision/stereo_rig.h"
+#include "vision/triangulator.h"
+
+namespace needlepick {
+
+struct MarkerTrackerConfig {
+  /// "automatic" or "manual" (see the file comment). Default "automatic".
+  std::string initialisation = "automatic";
+  /// Added to a marker's predicted extent on each side of its search window. Unit: px.
+  /// Default 10.
+  double window_margin_px = 10.0;
+  /// The window also grows by this many predicted position standard deviations. Default 4.
+  double window_sigma_scale = 4.0;
+  /// Largest half-size of a search window. Unit: px. Default 120.
+  double max_window_half_px = 120.0;
+  /// A marker unseen for more than this many consecutive frames is lost. Default 2.
+  int max_coast_frames = 2;
+  /// Standard deviation of the image-plane acceleration (Kalman process noise). Unit: px/s².
+  /// Default 3000.
+  double acceleration_noise_px_s2 = 3000.0;
+  /// Standard deviation of a centroid measurement. Unit: px. Default 0.5.
+  double measurement_noise_px = 0.5;
+  /// Initial velocity uncertainty of a new track. Unit: px/s. Default 500.
+  double initial_velocity_std_px_s = 500.0;
+  /// A detection farther than max(gate_px, window_sigma_scale·σ) from the prediction is not
+  /// associated with the track. Unit: px. Default 15.
+  double gate_px = 15.0;
+  /// Largest symmetric epipolar distance of a left/right pair. Unit: px. Default 2.0.
+  double epipolar_tolerance_px = 2.0;
+  /// Largest difference between a triangulated inter-marker distance and the model's.
+  /// Unit: m. Default 0.0015.
+  double distance_tolerance_m = 0.0015;
+  /// A marker's last 3D position resolves the identities of a two-marker frame for this long.
+  /// Unit: s. Default 0.5.
+  double identity_memory_s = 0.5;
+  /// ... but only when the marker is within this distance of it. Unit: m. Default 0.01.
+  double identity_memory_gate_m = 0.01;
+  /// Frame period assumed when stamps do not increase. Unit: s. Default 0.04.
+  double nominal_frame_period_s = 0.04;
+};
+
+class MarkerTracker {
+ public:
+  /// Keeps references to `rig`, `model` and `triangulator` (used only for its stateless
+  /// functions), which must outlive the tracker. Throws std::invalid_argument on a bad config.
+  MarkerTracker(const StereoRig& rig, const NeedleModel& model, const Triangulator& triangulator,
+                const MarkerDetectorConfig& detector_config = {},
+                const MarkerTrackerConfig& config = {});
+
+  const MarkerTrackerConfig& config() const { return config_; }
+
+  /// Processes one synchronised pair of 8-bit BGR images taken at `stamp`; `out` is overwritten.
+  void step(const cv::Mat& left, const cv::Mat& right, Timestamp stamp, StereoObservation& out);
+
+  /// Manual initialisation: a box around each marker (indexed by MarkerId) in each eye. The
+  /// next step searches only these boxes. Works in either mode.
+  void initialise_from_rois(const std::array<cv::Rect, kMarkerCount>& left_rois,
+                            const std::array<cv::Rect, kMarkerCount>& right_rois);
+  /// Forgets all tracks and identities.
+  void reset();
+
+ private:
+  struct Track {
+    cv::KalmanFilter kf;
+    bool initialised = false;  // has a state (alive or lost)
+    bool alive = false;
+    int missed = 0;
+    double half_extent_px = 6.0;
+    cv::Point2d predicted{0.0, 0.0};
+    double sigma_px = 0.0;
+  };
+  struct IdentityMemory {
+    bool valid = false;
+    Vector3 p_E = Vector3::Zero();
+    Timestamp stamp{0};
+  };
+  struct PairCandidate {
+    int left = -1;
+    int right = -1;
+    double epipolar_px = 0.0;
+    Vector3 p_E = Vector3::Zero();
+  };
+  /// Result of associating blobs with identities in one frame.
+  struct Assignment {
+    std::array<int, kMarkerCount> left{-1, -1, -1};
+    std::array<int, kMarkerCount> right{-1, -1, -1};
+    std::array<double, kMarkerCount> innovation_left{};
+    std::array<double, kMarkerCount> innovation_right{};
+  };
+
+  bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
+                        StereoObservation& out);
+  void full_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  bool roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  void associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
+                            std::array<double, kMarkerCount>& innovation);
+  /// Fills `out` from `assignment`, checks epipolar and 3D consistency; returns false when the
+  /// 3D geometry contradicts the model.
+  bool build_observation(const Assignment& assignment, bool check_geometry, StereoObservation& out);
+  void update_tracks(const Assignment& assignment, bool reinitialise);
+  void predict_all(double dt);
+  cv::Rect window_of(const Track& track, bool manual) const;
+  void init_track(Track& track, const MarkerBlob& blob);
+  double model_distance(std::size_t a, std::size_t b) const;
+
+  const StereoRig& rig_;
+  const NeedleModel& model_;
+  const Triangulator& triangulator_;
+  MarkerTrackerConfig config_;
+  bool manual_ = false;
+  MarkerDetector detector_;
+  std::array<std::array<Track, kMarkerCount>, 2> tracks_;  // [eye][marker]
+  std::array<IdentityMemory, kMarkerCount> memory_;
+  bool have_stamp_ = false;
+  Timestamp last_stamp_{0};
+  Timestamp stamp_{0};
+  bool rois_pending_ = false;
+  std::array<std::array<cv::Rect, kMarkerCount>, 2> rois_;
+
+  // Per-frame buffers, reused.
+  std::array<std::vector<MarkerBlob>, 2> blobs_;
+  std::array<std::vector<cv::Point2d>, 2> px_;
+  std::array<std::vector<cv::Point2d>, 2> undistorted_;
+  std::vector<cv::Rect> windows_;
+  std::vector<PairCandidate> pairs_;
+  std::vector<cv::Point2d> pair_left_, pair_right_;
+  std::vector<TriangulatedPoint> pair_points_;
+  cv::Mat measurement_;
+};
+
+}  // namespace needlepick

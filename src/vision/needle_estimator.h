@@ -1,0 +1,108 @@
+// 6D needle pose X_EN from the triangulated markers (DESIGN A2): a rigid fit of the needle
+// model's marker positions (frame N, see needle_model.h) to the measured ones, an uncertainty
+// from the fit residual, and an alpha-beta (constant-velocity) filter over time that rejects
+// outliers. Two-marker frames update the previous pose with the smallest motion that explains
+// them (the rotation about the line through the two markers is kept from the prediction).
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+
+#include "core/frames.h"
+#include "core/time.h"
+#include "vision/needle_model.h"
+#include "vision/triangulator.h"
+
+namespace needlepick {
+
+struct NeedleEstimatorConfig {
+  /// A three-marker fit whose RMS residual exceeds this is rejected. Unit: m. Default 0.0015.
+  double max_fit_residual_m = 0.0015;
+  /// Lower bound of the per-point 3D noise used in the covariance, so a lucky zero residual
+  /// never claims perfect certainty. Unit: m. Default 0.0002.
+  double measurement_std_floor_m = 0.0002;
+  /// A two-marker frame is used only if the last pose is younger than this. Unit: s.
+  /// Default 0.5.
+  double partial_max_age_s = 0.5;
+  /// Alpha-beta gains of the pose filter, in (0, 1]; alpha 1 and beta 0 disable smoothing.
+  /// Defaults: position 0.7/0.3, rotation 0.6/0.2.
+  double position_alpha = 0.7;
+  double position_beta = 0.3;
+  double rotation_alpha = 0.6;
+  double rotation_beta = 0.2;
+  /// A measurement this far from the prediction is an outlier: the prediction is output
+  /// instead. Units: m and rad. Defaults 0.005 m and 0.35 rad (20°).
+  double outlier_position_m = 0.005;
+  double outlier_angle_rad = 0.35;
+  /// After this many consecutive outliers the filter restarts from the measurement (the
+  /// needle really moved). Default 3.
+  int outlier_reset_frames = 3;
+  /// Without any usable measurement for this long the filter forgets the needle. Unit: s.
+  /// Default 1.0.
+  double forget_after_s = 1.0;
+};
+
+enum class NeedleTrackState {
+  kLost,     // no pose this frame (X_EN holds the last one, if any, for display only)
+  kPartial,  // two markers, pose completed from the previous estimate
+  kTracked,  // all three markers fitted
+};
+std::string_view needle_track_state_name(NeedleTrackState state);
+
+/// One frame's needle estimate.
+struct NeedleEstimate {
+  NeedleTrackState state = NeedleTrackState::kLost;
+  /// Filtered pose of N in E (metres). Identity until the first fit.
+  Pose X_EN = Pose::Identity();
+  /// This frame's unfiltered fit (equals X_EN when smoothing is off or at a restart).
+  Pose X_EN_measured = Pose::Identity();
+  /// Covariance of the measured pose under a right perturbation X·exp([δp; δθ]) expressed in N:
+  /// [δp (m); δθ (rad)]. Zero when lost.
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  /// Standard deviation of the origin's position (m) and of the plane normal's direction (rad).
+  double position_std_m = 0.0;
+  double normal_std_rad = 0.0;
+  /// RMS distance between the fitted model markers and the measured ones. Unit: m.
+  double fit_residual_m = 0.0;
+  std::size_t markers_used = 0;
+  /// The measurement disagreed with the prediction and was not used.
+  bool outlier = false;
+  /// Linear (m/s, in E) and angular (rad/s, in E) velocity estimated by the filter.
+  Vector3 v_E = Vector3::Zero();
+  Vector3 w_E = Vector3::Zero();
+  Timestamp stamp{0};
+};
+
+class NeedleEstimator {
+ public:
+  /// Keeps a reference to `model`. Throws std::invalid_argument on a bad config.
+  NeedleEstimator(const NeedleModel& model, const NeedleEstimatorConfig& config = {});
+
+  const NeedleEstimatorConfig& config() const { return config_; }
+
+  NeedleEstimate update(const Markers3d& markers_E, Timestamp stamp);
+  void reset();
+
+  /// Stateless rigid fit of the model markers to three measured points (Umeyama without
+  /// scaling, via Eigen). Returns the RMS residual (m) and fills the covariance.
+  double fit_three(const std::array<Vector3, kMarkerCount>& p_E, Pose& X_EN,
+                   Eigen::Matrix<double, 6, 6>& covariance) const;
+
+ private:
+  bool fit_two(const Markers3d& markers_E, const Pose& X_EN_prior, Pose& X_EN,
+               double& residual) const;
+  void predict(double dt, Pose& X_pred) const;
+
+  const NeedleModel& model_;
+  NeedleEstimatorConfig config_;
+  bool initialised_ = false;
+  Pose X_EN_ = Pose::Identity();
+  Vector3 v_E_ = Vector3::Zero();
+  Vector3 w_E_ = Vector3::Zero();
+  Eigen::Matrix<double, 6, 6> covariance_ = Eigen::Matrix<double, 6, 6>::Zero();
+  Timestamp last_update_{0};
+  Timestamp last_measurement_{0};
+  int outliers_in_row_ = 0;
+};
+
+}  // namespace needlepick

@@ -1,0 +1,59 @@
+#include "vision/perception.h"
+
+#include <string>
+
+namespace needlepick {
+
+Perception::Perception(StereoRig rig, const VisionConfig& config)
+    : rig_(std::make_unique<StereoRig>(std::move(rig))),
+      model_(std::make_unique<NeedleModel>(config.needle)),
+      config_(config),
+      triangulator_(std::make_unique<Triangulator>(*rig_, config.triangulator)),
+      tracker_(std::make_unique<MarkerTracker>(*rig_, *model_, *triangulator_, config.detector,
+                                               config.tracker)),
+      estimator_(std::make_unique<NeedleEstimator>(*model_, config.estimator)) {}
+
+Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clock* clock,
+                                             Timestamp output_stamp) {
+  const cv::Size size = rig_->image_size();
+  if (frame.left.type() != CV_8UC3 || frame.right.type() != CV_8UC3 || frame.left.size() != size ||
+      frame.right.size() != size) {
+    return Status(StatusCode::kInvalidArgument,
+                  "perception: frame " + std::to_string(frame.seq) +
+                      " is not an 8-bit BGR pair of the calibrated size " +
+                      std::to_string(size.width) + "x" + std::to_string(size.height));
+  }
+  PerceptionOutput out;
+  out.seq = frame.seq;
+  out.capture_stamp = frame.capture_stamp;
+  tracker_->step(frame.left, frame.right, frame.capture_stamp, out.observation);
+  out.markers_E = triangulator_->triangulate_markers(out.observation, frame.capture_stamp);
+  out.needle = estimator_->update(out.markers_E, frame.capture_stamp);
+  out.output_stamp = clock != nullptr ? clock->now() : output_stamp;
+  out.latency =
+      out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};
+  return out;
+}
+
+Result<PerceptionOutput> Perception::step(const StereoFrame& frame, const Clock& clock) {
+  return process(frame, &clock, Timestamp{0});
+}
+
+Result<PerceptionOutput> Perception::step(const StereoFrame& frame, Timestamp output_stamp) {
+  return process(frame, nullptr, output_stamp);
+}
+
+void Perception::initialise_from_rois(const std::array<cv::Rect, kMarkerCount>& left_rois,
+                                      const std::array<cv::Rect, kMarkerCount>& right_rois) {
+  triangulator_->reset();
+  estimator_->reset();
+  tracker_->initialise_from_rois(left_rois, right_rois);
+}
+
+void Perception::reset() {
+  tracker_->reset();
+  triangulator_->reset();
+  estimator_->reset();
+}
+
+}  // namespace needlepick

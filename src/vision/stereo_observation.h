@@ -1,0 +1,55 @@
+// The 2D result of marker tracking for one stereo pair: where each identified marker is in
+// each eye (DESIGN A2, "2D obs").
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <opencv2/core/types.hpp>
+
+#include "vision/needle_model.h"
+
+namespace needlepick {
+
+/// One marker in one eye.
+struct MarkerObservation {
+  bool found = false;
+  /// Centroid in the eye's distorted image. Unit: px. Zero when not found.
+  cv::Point2d p_px{0.0, 0.0};
+  /// Unit: px².
+  double area_px = 0.0;
+  /// Detection confidence in [0, 1] (greenness and agreement with the prediction).
+  double confidence = 0.0;
+};
+
+/// One marker in both eyes.
+struct StereoMarkerObservation {
+  MarkerObservation left;
+  MarkerObservation right;
+  /// Found in both eyes and the pair satisfies the epipolar constraint.
+  bool stereo = false;
+  /// Symmetric epipolar distance of the pair. Unit: px.
+  double epipolar_error_px = 0.0;
+  /// Confidence of the stereo pair in [0, 1].
+  double confidence = 0.0;
+};
+
+/// How the tracker searched this frame.
+enum class TrackerMode {
+  kIdle,         // manual initialisation requested and no ROI given yet
+  kTracking,     // predicted windows only
+  kFullSearch,   // whole images (automatic initialisation or recovery)
+  kWindowSearch  // manual mode recovering in windows grown around the last positions
+};
+
+struct StereoObservation {
+  /// Indexed by MarkerId.
+  std::array<StereoMarkerObservation, kMarkerCount> markers{};
+  TrackerMode mode = TrackerMode::kIdle;
+  /// Markers with `stereo` set.
+  std::size_t stereo_count = 0;
+  /// Green blobs the detector returned in each eye this frame.
+  std::size_t candidates_left = 0;
+  std::size_t candidates_right = 0;
+};
+
+}  // namespace needlepick

@@ -1,0 +1,21 @@
+#include "vision/stereo_source.h"
+
+#include <stdexcept>
+
+#include "vision/image_sequence_stereo_source.h"
+#include "vision/video_stereo_source.h"
+
+namespace needlepick {
+
+std::unique_ptr<StereoSource> make_stereo_source(const StereoSourceConfig& config,
+                                                 const StereoSourceMakers& extra) {
+  if (const auto it = extra.find(config.kind); it != extra.end()) return it->second(config);
+  if (config.kind == "video") return std::make_unique<VideoStereoSource>(config.video);
+  if (config.kind == "image_sequence") {
+    return std::make_unique<ImageSequenceStereoSource>(config.image_sequence);
+  }
+  throw std::invalid_argument("unknown stereo source kind '" + config.kind +
+                              "' (built in: video, image_sequence)");
+}
+
+}  // namespace needlepick

@@ -1,0 +1,116 @@
+// Where stereo frame pairs come from: a video (two files/devices or one side-by-side stream),
+// a folder of image pairs, or (in firmware_sim) the simulated endoscope. Sources are plain
+// objects polled by the pipeline; they own no threads. A pair whose eyes do not belong together
+// (one side missing, indices or timestamps apart by more than the tolerance) is never delivered:
+// `next()` reports it as a kStale status and counts it, and the following call moves on.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <string>
+
+#include "core/status.h"
+#include "core/time.h"
+
+namespace needlepick {
+
+/// One synchronised pair of images. Owns its pixels (never aliases a source's buffer), so it
+/// can be queued.
+struct StereoFrame {
+  /// 8-bit BGR images of the left (E) and right (F) eye, same size.
+  cv::Mat left;
+  cv::Mat right;
+  /// When the pair entered the pipeline, on the pipeline's clock; latency is measured from here.
+  Timestamp capture_stamp{0};
+  /// Increases by one per delivered pair, starting at 0.
+  std::uint64_t seq = 0;
+  /// Stamps reported by each eye's own source (video position, file index / frame rate, or the
+  /// simulator's render time); comparable only with each other.
+  Timestamp left_source_stamp{0};
+  Timestamp right_source_stamp{0};
+  /// Frame index of each eye within its source.
+  std::int64_t left_index = 0;
+  std::int64_t right_index = 0;
+};
+
+/// Counters every source keeps; read them to report dropped or unpaired frames.
+struct StereoSourceStats {
+  std::uint64_t pairs_delivered = 0;
+  /// One eye had a frame and the other did not (missing file, one stream ended first).
+  std::uint64_t unpaired = 0;
+  /// Both eyes had a frame but their indices or stamps disagreed beyond the tolerance.
+  std::uint64_t out_of_sync = 0;
+  /// Frames that could not be decoded or had the wrong size.
+  std::uint64_t bad_frames = 0;
+};
+
+class StereoSource {
+ public:
+  virtual ~StereoSource() = default;
+
+  /// The next synchronised pair, stamped `now`. Errors:
+  ///   kStale        this pair was unpaired or out of sync (counted); call again for the next;
+  ///   kInvalidArgument  a frame could not be decoded or has the wrong size (counted);
+  ///   kUnavailable  the source is exhausted or the device is gone (`exhausted()` is true).
+  virtual Result<StereoFrame> next(Timestamp now) = 0;
+  /// True once the source can deliver nothing more.
+  virtual bool exhausted() const = 0;
+  /// Size of each eye's image.
+  virtual cv::Size image_size() const = 0;
+  virtual const StereoSourceStats& stats() const = 0;
+};
+
+/// Options of VideoStereoSource.
+struct VideoSourceOptions {
+  /// "two_streams": `left` and `right` are separate files or devices; "side_by_side": `left`
+  /// holds both eyes, left half left eye. Default "two_streams".
+  std::string layout = "two_streams";
+  /// File path, URL, GStreamer pipeline, or a device index written as digits ("0").
+  std::string left;
+  std::string right;
+  /// Largest difference between the two eyes' stream positions still paired. Unit: s.
+  /// Default 0.02 (half a frame at 25 fps).
+  double max_skew_s = 0.02;
+  /// Expected per-eye image size; 0x0 accepts whatever the first frame has. Unit: px.
+  int width_px = 0;
+  int height_px = 0;
+};
+
+/// Options of ImageSequenceStereoSource.
+struct ImageSequenceOptions {
+  /// Folder holding the images.
+  std::filesystem::path directory;
+  /// printf-style file name patterns with one integer conversion (%d or %0Nd), the frame index.
+  /// Defaults "left_%06d.png" and "right_%06d.png".
+  std::string left_pattern = "left_%06d.png";
+  std::string right_pattern = "right_%06d.png";
+  /// Frame rate used to turn indices into source stamps. Unit: Hz. Default 25.
+  double frame_rate_hz = 25.0;
+  /// Expected per-eye image size; 0x0 accepts whatever the first image has. Unit: px.
+  int width_px = 0;
+  int height_px = 0;
+};
+
+/// Which source to build, as read from the system configuration.
+struct StereoSourceConfig {
+  /// "video", "image_sequence", or a kind registered by another module ("synthetic").
+  std::string kind = "video";
+  VideoSourceOptions video;
+  ImageSequenceOptions image_sequence;
+};
+
+/// Builders for kinds this library does not implement (the simulated endoscope lives in
+/// firmware_sim, which vision must not depend on).
+using StereoSourceMaker = std::function<std::unique_ptr<StereoSource>(const StereoSourceConfig&)>;
+using StereoSourceMakers = std::map<std::string, StereoSourceMaker, std::less<>>;
+
+/// Builds the configured source; throws std::invalid_argument for an unknown kind and
+/// std::runtime_error when the files or devices cannot be opened.
+std::unique_ptr<StereoSource> make_stereo_source(const StereoSourceConfig& config,
+                                                 const StereoSourceMakers& extra = {});
+
+}  // namespace needlepick
