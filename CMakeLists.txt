@@ -25,6 +25,8 @@ include(cmake/sanitizers.cmake)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
+# Boost.Asio/Beast are header-only; GLOBAL so every directory sees Boost::headers.
+find_package(Boost 1.81 REQUIRED GLOBAL)
 
 # Where the shipped configuration lives, so that binaries find their defaults when run from any
 # directory of a source checkout.

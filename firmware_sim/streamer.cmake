@@ -1,1 +1,13 @@
-# Streamer emulation and the firmware_sim executable.
+# Streamer emulation and the firmware_sim executable (DESIGN B4).
+# Boost's imported targets are directory-scoped; src/robot_io found it for its own directory.
+
+add_library(needlepick_firmware_streamer udp_streamer.cc)
+target_include_directories(needlepick_firmware_streamer PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(needlepick_firmware_streamer
+  PUBLIC needlepick_robot_io
+  PRIVATE Boost::headers)
+needlepick_target(needlepick_firmware_streamer)
+
+add_executable(firmware_sim main.cc)
+target_link_libraries(firmware_sim PRIVATE needlepick_firmware_streamer)
+needlepick_target(firmware_sim)

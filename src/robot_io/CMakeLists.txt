@@ -6,7 +6,6 @@ target_link_libraries(needlepick_robot_io_api PUBLIC needlepick_core)
 needlepick_target(needlepick_robot_io_api)
 
 # The backends and the factory that picks one from config.
-find_package(Boost 1.81 REQUIRED)
 add_library(needlepick_robot_io
   dvrk_robot_io.cc
   sim_robot_io.cc

@@ -1,1 +1,8 @@
 # Integration tests: dvrk backend against the standalone firmware_sim over loopback UDP.
+needlepick_add_test(NAME dvrk_firmware_sim_test
+  SOURCES dvrk_firmware_sim_test.cc
+  LIBS needlepick_robot_io Boost::headers
+  LABELS integration)
+# The UDP test peer is shared with the unit tests of the dvrk backend.
+target_include_directories(dvrk_firmware_sim_test PRIVATE ${CMAKE_SOURCE_DIR}/tests/unit/robot_io)
+add_dependencies(dvrk_firmware_sim_test firmware_sim)
