@@ -1,5 +1,4 @@
 # Streamer emulation and the firmware_sim executable (DESIGN B4).
-# Boost's imported targets are directory-scoped; src/robot_io found it for its own directory.
 
 add_library(needlepick_firmware_streamer udp_streamer.cc)
 target_include_directories(needlepick_firmware_streamer PUBLIC ${CMAKE_SOURCE_DIR})
