@@ -2,6 +2,7 @@ add_library(needlepick_app_lib
   calibrate_command.cc
   cli.cc
   kinematics_command.cc
+  robot_bringup.cc
   run_command.cc
   system_config.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io)

@@ -3,8 +3,10 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "app/robot_bringup.h"
 #include "app/system_config.h"
 #include "kinematics/psm_model.h"
+#include "robot_io/robot_io_factory.h"
 
 namespace needlepick::app {
 namespace {
@@ -37,13 +39,28 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   } else {
     demo["ik"] = {{"error", ik.status().message()}};
   }
+  // Bring the configured robot up (sim or dvrk backend, chosen by config only).
+  std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
+  std::cerr << "needlepick: bringing up the " << robot->backend() << " robot\n";
+  const BringupReport bringup = bring_up(
+      *robot, std::chrono::duration_cast<std::chrono::milliseconds>(cfg.robot_io.bringup_timeout));
+  if (!bringup.status) {
+    throw CliError(std::string(status_slug(bringup.status.code())),
+                   "robot bring-up failed: " + bringup.status.message(), 1);
+  }
   return {{"mode", "kinematics_demo"},
+          {"robot_io",
+           {{"backend", robot->backend()},
+            {"enabled_after_s", bringup.enabled_after_s},
+            {"homed_after_s", bringup.homed_after_s},
+            {"state", bringup.state}}},
           {"config", config_path.string()},
           {"robot", model.config().name},
           {"listen", listen},
           {"message",
            "the real-time pipeline and the HTTP/WebSocket server arrive with the pipeline issue; "
-           "this build validates the configuration and shows the kinematics"},
+           "this build validates the configuration, brings the robot up (enable, home) and "
+           "shows the kinematics"},
           {"demo", demo}};
 }
 

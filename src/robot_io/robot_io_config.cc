@@ -13,6 +13,7 @@ std::filesystem::path default_firmware_sim_config_path() {
 RobotIoConfig parse_robot_io_config(ConfigReader& section, const std::filesystem::path& base_dir) {
   RobotIoConfig cfg;
   cfg.backend = section.choice("backend", {"sim", "dvrk"}, std::string("sim"));
+  cfg.bringup_timeout = from_seconds(section.number("bringup_timeout_s", 10.0, 0.05, 600.0));
 
   ConfigReader sim = section.optional_object("sim");
   const std::string file = sim.string("config", "firmware_sim.json");

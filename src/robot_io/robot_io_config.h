@@ -35,6 +35,8 @@ struct SimRobotIoConfig {
 struct RobotIoConfig {
   /// "sim" (default) or "dvrk".
   std::string backend = "sim";
+  /// How long start-up waits for the arm to be enabled and homed. Default 10 s.
+  Duration bringup_timeout = std::chrono::seconds(10);
   SimRobotIoConfig sim;
   DvrkRobotIoConfig dvrk;
 };

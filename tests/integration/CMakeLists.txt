@@ -6,3 +6,10 @@ needlepick_add_test(NAME dvrk_firmware_sim_test
 # The UDP test peer is shared with the unit tests of the dvrk backend.
 target_include_directories(dvrk_firmware_sim_test PRIVATE ${CMAKE_SOURCE_DIR}/tests/unit/robot_io)
 add_dependencies(dvrk_firmware_sim_test firmware_sim)
+
+needlepick_add_test(NAME run_backends_test
+  SOURCES run_backends_test.cc
+  LIBS Boost::headers nlohmann_json::nlohmann_json
+  LABELS integration)
+target_include_directories(run_backends_test PRIVATE ${CMAKE_SOURCE_DIR}/tests/unit/robot_io)
+add_dependencies(run_backends_test firmware_sim needlepick)
