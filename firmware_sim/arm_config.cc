@@ -209,8 +209,28 @@ FirmwareSimConfig parse_firmware_sim_config(const nlohmann::json& doc, const std
   // The scene model reads its own section; here it is only marked as read (not finish()ed), so
   // the arm loads files that already carry a scene.
   root.optional_object("scene");
+  if (root.has("scene_config")) {
+    cfg.scene_file = base_dir / root.string("scene_config");
+    if (!std::filesystem::exists(cfg.scene_file)) {
+      root.fail("scene_config", "file " + cfg.scene_file.string() + " does not exist");
+    }
+  }
   root.finish();
   return cfg;
+}
+
+bool ForbiddenHalfSpace::contains(const Vector3& p_R) const {
+  const Vector3 d = p_R - p_R_point;
+  if (n_R_outward.dot(d) >= 0.0) return false;
+  if (extent_u_m > 0.0) {
+    const double u = u_R.dot(d);
+    if (u < 0.0 || u > extent_u_m) return false;
+  }
+  if (extent_v_m > 0.0) {
+    const double v = v_R.dot(d);
+    if (v < 0.0 || v > extent_v_m) return false;
+  }
+  return true;
 }
 
 PsmKinematicsConfig load_arm_kinematics(const ArmConfig& arm) {

@@ -137,6 +137,17 @@ struct ForbiddenHalfSpace {
   Vector3 p_R_point = Vector3::Zero();
   /// Outward unit normal, frame R (normalised on load).
   Vector3 n_R_outward = Vector3::UnitZ();
+  /// Optional finite extent, for a board rather than an infinite plane: the tip counts as
+  /// inside only when its projection lies within [0, extent_u_m] along u_R and [0, extent_v_m]
+  /// along v_R from p_R_point (unit in-plane axes, frame R). An extent of 0 is unbounded.
+  /// Defaults: unbounded.
+  Vector3 u_R = Vector3::UnitX();
+  Vector3 v_R = Vector3::UnitY();
+  double extent_u_m = 0.0;
+  double extent_v_m = 0.0;
+
+  /// True when p_R is on the forbidden side and, for a bounded plane, over its extent.
+  bool contains(const Vector3& p_R) const;
 };
 
 /// What the safety judge treats as unsafe, and how much it keeps.
@@ -161,6 +172,9 @@ struct JudgeConfig {
 struct FirmwareSimConfig {
   ArmConfig arm;
   JudgeConfig judge;
+  /// Scene file ("scene_config", relative to the firmware_sim file) whose workspace boards the
+  /// judge watches, as bounded forbidden half-spaces for the tool tip. Default: none.
+  std::filesystem::path scene_file;
 };
 
 /// Parses a firmware_sim document (`file` names it in errors; relative paths resolve against

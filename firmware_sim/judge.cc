@@ -97,7 +97,7 @@ void Judge::judge_tick(Timestamp t, const Vector3& p_R_tip) {
   for (std::size_t i = 0; i < config_.workspace_planes.size(); ++i) {
     const ForbiddenHalfSpace& plane = config_.workspace_planes[i];
     const double depth = -plane.n_R_outward.dot(p_R_tip - plane.p_R_point);
-    const bool inside = depth > 0.0;
+    const bool inside = plane.contains(p_R_tip);
     if (inside) {
       inside_any = true;
       max_penetration_m_ = std::max(max_penetration_m_, depth);

@@ -1,5 +1,8 @@
 #include "robot_io/sim_robot_io.h"
 
+#include "firmware_sim/scene_config.h"
+#include "firmware_sim/workspace.h"
+
 #include <cmath>
 #include <string>
 
@@ -195,7 +198,22 @@ Status SimRobotIo::hold() {
 std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg) {
   const std::filesystem::path file =
       cfg.config_file.empty() ? default_firmware_sim_config_path() : cfg.config_file;
-  const firmware_sim::FirmwareSimConfig config = firmware_sim::load_firmware_sim_config(file);
+  firmware_sim::FirmwareSimConfig config = firmware_sim::load_firmware_sim_config(file);
+  if (!config.scene_file.empty()) {
+    // The judge watches the workspace boards: the tool tip must never go through them.
+    const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(config.scene_file);
+    const firmware_sim::Workspace workspace(scene.workspace);
+    for (const firmware_sim::WorkspacePlane& board : workspace.planes_in(scene.X_RW)) {
+      firmware_sim::ForbiddenHalfSpace h;
+      h.p_R_point = board.point();
+      h.n_R_outward = board.normal();
+      h.u_R = board.X_AB.linear().col(0);
+      h.v_R = board.X_AB.linear().col(1);
+      h.extent_u_m = board.width_m;
+      h.extent_v_m = board.height_m;
+      config.judge.workspace_planes.push_back(h);
+    }
+  }
   const PsmKinematicsConfig kinematics = firmware_sim::load_arm_kinematics(config.arm);
   firmware_sim::check_arm_against_kinematics(config.arm, kinematics, file.string());
   return std::make_unique<SimRobotIo>(config, PsmModel(kinematics), cfg.seed);

@@ -169,3 +169,22 @@ TEST_CASE("The arm's judge catches the tip entering a workspace plane",
   CHECK(r.max_penetration_m == Approx(0.03).margin(2e-4));
   CHECK(r.ticks_in_forbidden_space > 100);
 }
+
+TEST_CASE("A bounded half-space is a board: only over its extent is it forbidden",
+          "[firmware_sim][judge]") {
+  // A 10 cm x 5 cm board on z = 0 from the origin along +x and +y.
+  ForbiddenHalfSpace board = floor_at(0.0);
+  board.extent_u_m = 0.10;
+  board.extent_v_m = 0.05;
+  CHECK(board.contains(Vector3(0.05, 0.02, -0.001)));
+  CHECK_FALSE(board.contains(Vector3(0.05, 0.02, 0.001)));   // above it
+  CHECK_FALSE(board.contains(Vector3(0.12, 0.02, -0.001)));  // beside it, below its plane
+  CHECK_FALSE(board.contains(Vector3(0.05, -0.01, -0.001)));
+  JudgeConfig cfg;
+  cfg.workspace_planes = {board};
+  Judge judge = make_judge(cfg);
+  judge.judge_tick(Timestamp{1}, Vector3(0.12, 0.02, -0.01));
+  CHECK(judge.count(JudgeEventKind::kWorkspace) == 0);
+  judge.judge_tick(Timestamp{2}, Vector3(0.05, 0.02, -0.01));
+  CHECK(judge.count(JudgeEventKind::kWorkspace) == 1);
+}

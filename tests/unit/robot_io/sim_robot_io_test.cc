@@ -184,6 +184,9 @@ TEST_CASE("Enable, home and servo through the sim backend", "[robot_io][sim]") {
     CHECK(io->state().measured_cp.stamp == io->state().measured_js.stamp);
 
     SECTION("a smooth servo trajectory is tracked") {
+      // The trajectory sweeps ±0.6 rad of yaw: in the shipped scene it would take the tool tip
+      // through a workspace wall, which is not what this test is about.
+      io->arm().judge().set_workspace_planes({});
       const JointPositions home = io->state().setpoint_js.position;
       Vector6 max_error = Vector6::Zero();
       double t = 0.0;
@@ -391,4 +394,22 @@ TEST_CASE("The steady-state read/servo/write cycle makes no heap allocation",
   CHECK(g_allocations.load() - before == 0);
   CHECK(all_ok);
   CHECK(*boxed == 1.0);
+}
+
+TEST_CASE("The sim backend's judge watches the scene's workspace boards", "[robot_io][sim]") {
+  auto io = make_io();
+  REQUIRE(io->judge().watches_workspace());
+  Loop loop{*io};
+  loop.run(0.01);
+  enable_and_home(loop);
+  // Straight down from the RCM to the end of the insertion stroke: through the floor board.
+  JointPositions deep = io->state().setpoint_js.position;
+  deep[kInsertionJoint] = 0.24;
+  REQUIRE(io->move_jp(deep));
+  loop.run(2.0);
+  const Vector3 p_R_tip = io->arm().true_tool_tip().translation();
+  bool below_a_board = false;
+  for (const auto& h : io->judge().config().workspace_planes) below_a_board |= h.contains(p_R_tip);
+  REQUIRE(below_a_board);  // the default scene puts the floor within the insertion stroke
+  CHECK(io->judge().count(firmware_sim::JudgeEventKind::kWorkspace) >= 1);
 }
