@@ -2,3 +2,4 @@
 # tests, so no timing ever fails a build.
 include(kinematics.cmake)
 include(sim.cmake)
+include(render.cmake)

@@ -1,0 +1,201 @@
+#include "firmware_sim/render_config.h"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#ifndef NEEDLEPICK_CONFIG_DIR
+#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
+#endif
+
+namespace needlepick::firmware_sim {
+namespace {
+
+void require(bool ok, const std::string& field, const std::string& problem) {
+  if (!ok) throw std::invalid_argument(field + " " + problem);
+}
+
+bool is_albedo(const AlbedoBgr& a) {
+  for (double v : a) {
+    if (!(v >= 0.0 && v <= 1.0)) return false;
+  }
+  return true;
+}
+
+// Runs a validator and turns its complaint into a ConfigError naming `key` of `r`.
+template <typename F>
+void check(const ConfigReader& r, std::string_view key, const F& validator) {
+  try {
+    validator();
+  } catch (const std::invalid_argument& e) {
+    r.fail(key, e.what());
+  }
+}
+
+AlbedoBgr albedo(ConfigReader& r, std::string_view key, const AlbedoBgr& fallback) {
+  if (!r.has(key)) return fallback;
+  const AlbedoBgr a = r.fixed_numbers<3>(key);
+  if (!is_albedo(a)) r.fail(key, "must be three reflectances [b, g, r] in [0, 1]");
+  return a;
+}
+
+LightingConfig parse_lighting(ConfigReader& r) {
+  LightingConfig c;
+  c.light_level_percent = r.number("light_level_percent", c.light_level_percent, 0.0, 100.0);
+  c.exposure_gain = r.number("exposure_gain", c.exposure_gain, 0.0, 100.0);
+  c.reference_distance_m = r.number("reference_distance_m", c.reference_distance_m, 1e-3, 10.0);
+  c.vignetting = r.number("vignetting", c.vignetting, 0.0, 0.99);
+  r.finish();
+  return c;
+}
+
+SensorConfig parse_sensor(ConfigReader& r) {
+  SensorConfig c;
+  c.noise_std = r.number("noise_std", c.noise_std, 0.0, 50.0);
+  c.blur_sigma_px = r.number("blur_sigma_px", c.blur_sigma_px, 0.0, 10.0);
+  r.finish();
+  return c;
+}
+
+AppearanceConfig parse_appearance(ConfigReader& r) {
+  AppearanceConfig c;
+  c.marker_albedo = albedo(r, "marker_albedo_bgr", c.marker_albedo);
+  c.tool_marker_albedo = albedo(r, "tool_marker_albedo_bgr", c.tool_marker_albedo);
+  c.tool_marker = r.boolean("tool_marker", c.tool_marker);
+  c.tool_marker_length_m = r.number("tool_marker_length_m", c.tool_marker_length_m, 1e-4, 0.05);
+  c.wrist_radius_m = r.number("wrist_radius_m", c.wrist_radius_m, 1e-4, 0.02);
+  c.jaw_thickness_m = r.number("jaw_thickness_m", c.jaw_thickness_m, 1e-4, 0.01);
+  r.finish();
+  return c;
+}
+
+QualityConfig parse_quality(ConfigReader& r) {
+  QualityConfig c;
+  c.supersampling = r.integer("supersampling", c.supersampling, 1, 8);
+  c.needle_segments = r.integer("needle_segments", c.needle_segments, 8, 1024);
+  r.finish();
+  return c;
+}
+
+CameraFaultConfig parse_faults(ConfigReader& r) {
+  CameraFaultConfig c;
+  c.drop_probability = r.number("drop_probability", c.drop_probability, 0.0, 1.0);
+  c.freeze_probability = r.number("freeze_probability", c.freeze_probability, 0.0, 1.0);
+  c.freeze_frames = r.integer("freeze_frames", c.freeze_frames, 1, 100000);
+  c.desync_probability = r.number("desync_probability", c.desync_probability, 0.0, 1.0);
+  c.desync_lag_frames = r.integer("desync_lag_frames", c.desync_lag_frames, 1, 100);
+  c.desync_frames = r.integer("desync_frames", c.desync_frames, 1, 100000);
+  c.desync_silent = r.boolean("desync_silent", c.desync_silent);
+  r.finish();
+  return c;
+}
+
+}  // namespace
+
+void validate(const RendererConfig& c) {
+  const LightingConfig& l = c.lighting;
+  require(l.light_level_percent >= 0.0 && l.light_level_percent <= 100.0,
+          "lighting.light_level_percent", "must be in [0, 100]");
+  require(l.exposure_gain >= 0.0 && std::isfinite(l.exposure_gain), "lighting.exposure_gain",
+          "must be finite and >= 0");
+  require(l.reference_distance_m > 0.0 && std::isfinite(l.reference_distance_m),
+          "lighting.reference_distance_m", "must be > 0");
+  require(l.vignetting >= 0.0 && l.vignetting < 1.0, "lighting.vignetting", "must be in [0, 1)");
+  require(c.sensor.noise_std >= 0.0 && c.sensor.noise_std <= 50.0, "sensor.noise_std",
+          "must be in [0, 50]");
+  require(c.sensor.blur_sigma_px >= 0.0 && c.sensor.blur_sigma_px <= 10.0, "sensor.blur_sigma_px",
+          "must be in [0, 10]");
+  const AppearanceConfig& a = c.appearance;
+  require(is_albedo(a.marker_albedo), "appearance.marker_albedo_bgr", "must be in [0, 1]");
+  require(is_albedo(a.tool_marker_albedo), "appearance.tool_marker_albedo_bgr",
+          "must be in [0, 1]");
+  require(a.tool_marker_length_m > 0.0, "appearance.tool_marker_length_m", "must be > 0");
+  require(a.wrist_radius_m > 0.0, "appearance.wrist_radius_m", "must be > 0");
+  require(a.jaw_thickness_m > 0.0, "appearance.jaw_thickness_m", "must be > 0");
+  require(c.quality.supersampling >= 1 && c.quality.supersampling <= 8, "quality.supersampling",
+          "must be in [1, 8]");
+  require(c.quality.needle_segments >= 8 && c.quality.needle_segments <= 1024,
+          "quality.needle_segments", "must be in [8, 1024]");
+}
+
+void validate(const SyntheticSourceConfig& c) {
+  validate(c.renderer);
+  require((c.width_px == 0 && c.height_px == 0) ||
+              (c.width_px >= 16 && c.height_px >= 16 && c.width_px <= 8192 && c.height_px <= 8192),
+          "resolution_px", "must be [0, 0] or within [16, 8192] on both sides");
+  require(c.frame_rate_hz > 0.0 && c.frame_rate_hz <= 1000.0, "frame_rate_hz",
+          "must be in (0, 1000]");
+  const CameraFaultConfig& f = c.faults;
+  require(f.drop_probability >= 0.0 && f.drop_probability <= 1.0, "faults.drop_probability",
+          "must be in [0, 1]");
+  require(f.freeze_probability >= 0.0 && f.freeze_probability <= 1.0, "faults.freeze_probability",
+          "must be in [0, 1]");
+  require(f.freeze_frames >= 1, "faults.freeze_frames", "must be >= 1");
+  require(f.desync_probability >= 0.0 && f.desync_probability <= 1.0, "faults.desync_probability",
+          "must be in [0, 1]");
+  require(f.desync_lag_frames >= 1 && f.desync_lag_frames <= 100, "faults.desync_lag_frames",
+          "must be in [1, 100]");
+  require(f.desync_frames >= 1, "faults.desync_frames", "must be >= 1");
+}
+
+RendererConfig parse_renderer_config(ConfigReader& r) {
+  RendererConfig c;
+  ConfigReader lighting = r.optional_object("lighting");
+  c.lighting = parse_lighting(lighting);
+  ConfigReader sensor = r.optional_object("sensor");
+  c.sensor = parse_sensor(sensor);
+  ConfigReader appearance = r.optional_object("appearance");
+  c.appearance = parse_appearance(appearance);
+  ConfigReader quality = r.optional_object("quality");
+  c.quality = parse_quality(quality);
+  r.finish();
+  return c;
+}
+
+SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& r,
+                                                    const std::filesystem::path& base_dir) {
+  SyntheticSourceConfig c;
+  ConfigReader renderer = r.optional_object("renderer");
+  c.renderer = parse_renderer_config(renderer);
+  if (r.has("camera_calibration")) {
+    const std::filesystem::path p = r.string("camera_calibration");
+    if (p.empty()) r.fail("camera_calibration", "must not be empty");
+    c.camera_calibration = p.is_absolute() ? p : base_dir / p;
+  } else {
+    c.camera_calibration = default_camera_calibration_path();
+  }
+  if (r.has("resolution_px")) {
+    const auto res = r.fixed_numbers<2>("resolution_px");
+    const bool whole = res[0] == std::floor(res[0]) && res[1] == std::floor(res[1]);
+    const bool zero = res[0] == 0.0 && res[1] == 0.0;
+    if (!whole ||
+        !(zero || (res[0] >= 16.0 && res[1] >= 16.0 && res[0] <= 8192.0 && res[1] <= 8192.0))) {
+      r.fail("resolution_px", "must be [0, 0] or whole numbers of pixels within [16, 8192]");
+    }
+    c.width_px = static_cast<int>(res[0]);
+    c.height_px = static_cast<int>(res[1]);
+  }
+  c.frame_rate_hz = r.number("frame_rate_hz", c.frame_rate_hz, 0.1, 1000.0);
+  ConfigReader faults = r.optional_object("faults");
+  c.faults = parse_faults(faults);
+  check(r, "faults", [&] { validate(c); });
+  r.finish();
+  return c;
+}
+
+SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path) {
+  const nlohmann::json doc = load_json_file(path);
+  ConfigReader root(doc, path.string());
+  root.check_header("renderer.schema.json", 1);
+  return parse_synthetic_source_config(root, path.parent_path());
+}
+
+std::filesystem::path default_renderer_config_path() {
+  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "sim" / "renderer.json";
+}
+
+std::filesystem::path default_camera_calibration_path() {
+  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "cameras" / "sim_endoscope.yaml";
+}
+
+}  // namespace needlepick::firmware_sim

@@ -1,0 +1,5 @@
+# Renderer benchmark: stereo pairs/s of the simulated endoscope at 640x480 and 1920x1080 on one
+# core; prints one JSON object. Lands in build/bin.
+add_executable(render_bench render_bench.cc)
+target_link_libraries(render_bench PRIVATE needlepick_firmware_renderer)
+needlepick_target(render_bench)
