@@ -32,6 +32,13 @@ struct BenchTrackingOptions {
   cv::Size resolution{640, 480};
   /// Peers to run, a subset of kPeerNames without repeats, in this order. Default csrt, kcf.
   std::vector<std::string> peers{"csrt", "kcf"};
+  /// Smallest side of the peers' initial boxes, at 640 px image width (scaled with the width);
+  /// 0 picks the per-tracker default (CSRT 8, KCF 48; see docs/tracking.md). Unit: px.
+  /// 0 or in [4, 200]. Default 0.
+  double peer_box_px = 0.0;
+  /// OpenCV worker threads (cv::setNumThreads) during the run, restored afterwards. Issue 4's
+  /// speed goals are for one core. In [1, 64]. Default 1.
+  int threads = 1;
   /// Script tool-occlusion episodes (the instrument parked away otherwise). Default true.
   bool occlusion = true;
   /// The assistant's motion starts at once instead of after the scene file's initial hold.
@@ -50,8 +57,8 @@ struct BenchTrackingOptions {
   std::ostream* progress = nullptr;
 };
 
-/// Throws std::invalid_argument naming the field ("frames", "resolution", "peers") when an
-/// option is out of range.
+/// Throws std::invalid_argument naming the field ("frames", "resolution", "peers",
+/// "peer-box-px", "threads") when an option is out of range.
 void validate(const BenchTrackingOptions& options);
 
 /// Runs the benchmark and returns the report: {"frames", "resolution", "ours", "peers", …}

@@ -2,3 +2,4 @@ needlepick_add_test(NAME app_cli_test
   SOURCES cli_test.cc
   LIBS needlepick_app_lib LABELS unit)
 add_dependencies(app_cli_test needlepick)
+include(bench.cmake)
