@@ -34,8 +34,9 @@ struct NeedleConfig {
   /// Diameter of the wire. Unit: m. Default 0.0007.
   double wire_diameter_m = 0.0007;
   /// Arc positions of the centres of the three green marker bands, as fractions of the arc length
-  /// from the tip, strictly increasing (tip, middle, tail band). Default {0.08, 0.45, 0.95}: unequal gaps so
-  /// that triangulated distances tell tip from tail (the vision model uses the same layout).
+  /// from the tip, strictly increasing (tip, middle, tail band). Default {0.08, 0.45, 0.95}:
+  /// unequal gaps so that triangulated distances tell tip from tail (the vision model uses the same
+  /// layout).
   std::array<double, kMarkerCount> marker_fractions{0.08, 0.45, 0.95};
   /// Length of each marker band along the arc. Unit: m. Default 0.002.
   double marker_band_length_m = 0.002;

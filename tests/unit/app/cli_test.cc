@@ -2,10 +2,10 @@
 #include <sys/wait.h>
 
 #include <array>
-#include <filesystem>
-#include <fstream>
 #include <catch2/catch.hpp>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -152,7 +152,8 @@ TEST_CASE("calibrate register finds X_RW and flags the outlier", "[app][cli]") {
     std::ofstream(pairs) << R"({"pairs":[{"robot":[0,0],"workspace":[0,0,0]}]})";
     const Run bad = run("calibrate register --pairs " + pairs.string() + " --out " + out.string());
     CHECK(bad.exit_code == 1);
-    CHECK_THAT(bad.json()["error"]["message"].get<std::string>(), Catch::Contains("/pairs/0/robot"));
+    CHECK_THAT(bad.json()["error"]["message"].get<std::string>(),
+               Catch::Contains("/pairs/0/robot"));
   }
   SECTION("too few pairs") {
     std::ofstream(pairs) << R"({"pairs":[{"robot":[0,0,0],"workspace":[0,0,0]}]})";

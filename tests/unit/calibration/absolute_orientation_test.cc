@@ -60,7 +60,8 @@ TEST_CASE("Horn recovers exact transforms", "[calibration][property]") {
   CHECK(is_rotation(X->linear(), 1e-12));
 }
 
-TEST_CASE("Horn agrees with Eigen::umeyama and ground truth under noise", "[calibration][property]") {
+TEST_CASE("Horn agrees with Eigen::umeyama and ground truth under noise",
+          "[calibration][property]") {
   std::mt19937_64 rng(GENERATE(range(100, 150)));
   const Pose X_AB = random_pose(rng);
   std::vector<Vector3> p_B;

@@ -29,7 +29,9 @@ TEST_CASE("Transform files round trip and reject corrupt content", "[calibration
   save_transform(path, "X_RW", X, {{"rms_m", 0.0009}});
   CHECK(load_transform(path, "X_RW").isApprox(X, 1e-15));
 
-  SECTION("missing node") { CHECK_THAT(field_of(temp("nonexistent.yaml")), Catch::Contains("does not exist")); }
+  SECTION("missing node") {
+    CHECK_THAT(field_of(temp("nonexistent.yaml")), Catch::Contains("does not exist"));
+  }
   SECTION("wrong node name") {
     save_transform(path, "X_EW", X);
     CHECK_THAT(field_of(path), Catch::StartsWith("X_RW|"));
