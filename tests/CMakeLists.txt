@@ -10,6 +10,7 @@ function(needlepick_add_test)
   cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
   target_link_libraries(${T_NAME} PRIVATE needlepick_catch_main ${T_LIBS})
+  target_include_directories(${T_NAME} PRIVATE ${CMAKE_SOURCE_DIR}/tests)
   target_compile_definitions(${T_NAME} PRIVATE
     NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}"
     NEEDLEPICK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"

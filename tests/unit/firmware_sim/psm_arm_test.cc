@@ -11,36 +11,13 @@
 
 #include "arm_test_support.h"
 
+#include "support/allocation_counter.h"
+
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
 using namespace needlepick::firmware_sim::test;
 
-// Heap allocations are counted so that the steady-state loop can be shown to make none.
-namespace {
-std::atomic<std::size_t> g_allocations{0};
-}  // namespace
-
-// The whole family is replaced (nothrow and array forms too), so that no allocation bypasses
-// the counter and every delete matches its new (Catch2 itself uses new(std::nothrow)).
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return ::operator new(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return std::malloc(size == 0 ? 1 : size);
-}
-void* operator new[](std::size_t size, const std::nothrow_t& tag) noexcept {
-  return ::operator new(size, tag);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
+using needlepick::testing::allocation_count;
 
 namespace {
 
@@ -630,12 +607,12 @@ TEST_CASE("The steady-state servo loop makes no heap allocation", "[firmware_sim
     servo_all(arm, smooth_goal(home, ms * 1e-3));
   }
   // The counter itself works: a heap allocation shows up.
-  const std::size_t probe = g_allocations.load();
+  const std::size_t probe = allocation_count();
   auto boxed = std::make_unique<double>(1.0);
-  REQUIRE(g_allocations.load() == probe + 1);
+  REQUIRE(allocation_count() == probe + 1);
   checksum += *boxed;
 
-  const std::size_t before = g_allocations.load();
+  const std::size_t before = allocation_count();
   for (int ms = 100; ms < 1100; ++ms) {
     arm.step_to(t0 + ms * kMs);
     const AxisVector goal = smooth_goal(home, ms * 1e-3);
@@ -644,7 +621,7 @@ TEST_CASE("The steady-state servo loop makes no heap allocation", "[firmware_sim
     checksum +=
         arm.measured_js().position[0] + arm.measured_cp().translation().x() + (s && j ? 0.0 : 1.0);
   }
-  const std::size_t allocations = g_allocations.load() - before;
+  const std::size_t allocations = allocation_count() - before;
   CHECK(allocations == 0);
   CHECK(std::isfinite(checksum));
 }

@@ -10,37 +10,13 @@
 #include <new>
 #include <numbers>
 
+#include "support/allocation_counter.h"
+
 using namespace needlepick;
 using firmware_sim::ArmPhase;
 using firmware_sim::JudgeEventKind;
 
-// Heap allocations are counted so that the steady-state read/write cycle can be shown to make
-// none.
-namespace {
-std::atomic<std::size_t> g_allocations{0};
-}  // namespace
-
-// The whole family is replaced (nothrow and array forms too), so that no allocation bypasses
-// the counter and every delete matches its new (Catch2 itself uses new(std::nothrow)).
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return ::operator new(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return std::malloc(size == 0 ? 1 : size);
-}
-void* operator new[](std::size_t size, const std::nothrow_t& tag) noexcept {
-  return ::operator new(size, tag);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
+using needlepick::testing::allocation_count;
 
 namespace {
 
@@ -386,12 +362,12 @@ TEST_CASE("The steady-state read/servo/write cycle makes no heap allocation",
   };
   for (int i = 0; i < 100; ++i) cycle();
   // The counter itself works: a heap allocation shows up.
-  const std::size_t probe = g_allocations.load();
+  const std::size_t probe = allocation_count();
   auto boxed = std::make_unique<double>(1.0);
-  REQUIRE(g_allocations.load() == probe + 1);
-  const std::size_t before = g_allocations.load();
+  REQUIRE(allocation_count() == probe + 1);
+  const std::size_t before = allocation_count();
   for (int i = 0; i < 1000; ++i) cycle();
-  CHECK(g_allocations.load() - before == 0);
+  CHECK(allocation_count() - before == 0);
   CHECK(all_ok);
   CHECK(*boxed == 1.0);
 }
