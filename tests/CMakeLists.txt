@@ -5,7 +5,8 @@ add_library(needlepick_catch_main STATIC catch_main.cc)
 add_custom_target(needlepick_threaded_tests)
 target_link_libraries(needlepick_catch_main PUBLIC Catch2::Catch2)
 
-# needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <labels>])
+# needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <label>]) — one label:
+# unit, integration or threaded (threaded tests also run under TSan).
 function(needlepick_add_test)
   cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})

@@ -20,3 +20,6 @@ needlepick_target(needlepick_app_lib)
 add_executable(needlepick main.cc)
 target_link_libraries(needlepick PRIVATE needlepick_app_lib)
 needlepick_target(needlepick)
+
+# calibrate simulate (issue 5): the calibration procedure against firmware_sim.
+target_sources(needlepick_app_lib PRIVATE calibrate_simulate.cc)

@@ -1,11 +1,15 @@
 #include "app/calibrate_command.h"
 
+#include "app/calibrate_simulate.h"
 #include "calibration/absolute_orientation.h"
 #include "calibration/stereo_calibration.h"
 #include "calibration/transform_file.h"
+#include "calibration/workspace_calibration.h"
 #include "core/config.h"
+#include "vision/stereo_rig.h"
 
 #include <iostream>
+#include <opencv2/imgcodecs.hpp>
 
 namespace needlepick::app {
 namespace {
@@ -18,8 +22,8 @@ std::vector<PointPair> load_pairs(const std::filesystem::path& path) {
     const auto robot = p.fixed_numbers<3>("robot");
     const auto workspace = p.fixed_numbers<3>("workspace");
     p.finish();
-    pairs.push_back({Vector3(robot[0], robot[1], robot[2]),
-                     Vector3(workspace[0], workspace[1], workspace[2])});
+    pairs.push_back(
+        {Vector3(robot[0], robot[1], robot[2]), Vector3(workspace[0], workspace[1], workspace[2])});
   }
   root.finish();
   return pairs;
@@ -114,10 +118,64 @@ nlohmann::json stereo_command(const std::vector<std::string>& raw) {
     }
     views.push_back(j);
   }
-  return {{"pairs_used", c->pairs_used},       {"rms_px", c->rms_px},
-          {"rms_left_px", c->rms_left_px},     {"rms_right_px", c->rms_right_px},
-          {"baseline_m", c->baseline_m()},     {"image_size", {c->image_size.width, c->image_size.height}},
-          {"views", views},                    {"out", out.string()}};
+  return {{"pairs_used", c->pairs_used},
+          {"rms_px", c->rms_px},
+          {"rms_left_px", c->rms_left_px},
+          {"rms_right_px", c->rms_right_px},
+          {"baseline_m", c->baseline_m()},
+          {"image_size", {c->image_size.width, c->image_size.height}},
+          {"views", views},
+          {"out", out.string()}};
+}
+
+nlohmann::json workspace_command(const std::vector<std::string>& raw) {
+  const Arguments args(raw, {"left", "right", "board", "square", "stereo", "out"});
+  const ChessboardSpec board = parse_board(args);
+  const std::filesystem::path out = args.required("out");
+  const std::filesystem::path stereo_path = args.required("stereo");
+  const StereoRig rig = StereoRig::load(stereo_path);
+  const auto read_image = [&](const std::string& name) {
+    const std::string path = args.required(name);
+    cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+    if (image.empty()) throw usage_error("--" + name + ": cannot read image '" + path + "'");
+    return image;
+  };
+  const cv::Mat left = read_image("left");
+  const cv::Mat right = args.has("right") ? read_image("right") : cv::Mat();
+  const Result<WorkspaceCalibration> c = calibrate_workspace(left, right, rig, board);
+  if (!c) throw status_error(c.status());
+  std::map<std::string, double> metadata{{"reprojection_rms_px", c->reprojection_rms_px},
+                                         {"square_m", board.square_m},
+                                         {"board_cols", static_cast<double>(board.cols)},
+                                         {"board_rows", static_cast<double>(board.rows)}};
+  nlohmann::json result = {{"X_EW", to_row_major(c->X_EW)},
+                           {"reprojection_rms_px", c->reprojection_rms_px}};
+  if (c->has_stereo_check) {
+    metadata["corner_error_mean_m"] = c->corner_error_mean_m;
+    metadata["corner_error_max_m"] = c->corner_error_max_m;
+    metadata["corner_count"] = c->corner_count;
+    result["corner_error_mm"] = {{"mean", c->corner_error_mean_m * 1e3},
+                                 {"max", c->corner_error_max_m * 1e3},
+                                 {"count", c->corner_count}};
+  }
+  save_transform(out, "X_EW", c->X_EW, metadata);
+  result["out"] = out.string();
+  return result;
+}
+
+nlohmann::json simulate_command(const std::vector<std::string>& raw) {
+  const Arguments args(raw, {"seed", "out", "views", "corners", "scan-points"});
+  SimulatedCalibrationOptions options;
+  options.seed = static_cast<std::uint64_t>(args.integer("seed", 1, 0, 1LL << 62));
+  options.out_dir = args.required("out");
+  options.stereo_views = static_cast<int>(args.integer("views", options.stereo_views, 3, 200));
+  options.touch_corners = static_cast<int>(args.integer("corners", options.touch_corners, 3, 30));
+  options.scan_points = static_cast<int>(args.integer("scan-points", options.scan_points, 9, 5000));
+  try {
+    return run_simulated_calibration(options);
+  } catch (const std::runtime_error& e) {
+    throw CliError("internal", e.what(), 1);
+  }
 }
 
 }  // namespace
@@ -138,6 +196,22 @@ std::vector<Subcommand> calibrate_commands() {
        "({\"pairs\":[{\"robot\":[x,y,z],\"workspace\":[x,y,z]},…]}) by Horn's closed-form "
        "absolute orientation, robust to gross outliers; writes OpenCV YAML with node X_RW.",
        register_command},
+      {"calibrate workspace",
+       "needlepick calibrate workspace --left IMG [--right IMG] --board COLSxROWS --square METRES "
+       "--stereo FILE --out FILE",
+       "Pose X_EW of the workspace board (origin at the first inner corner, x along cols, y along "
+       "rows) in the left camera, by solvePnP with the stereo file's left camera; reports the "
+       "reprojection RMS and, with --right, triangulated corners against X_EW (mean/max mm); "
+       "writes OpenCV YAML with node X_EW.",
+       workspace_command},
+      {"calibrate simulate",
+       "needlepick calibrate simulate [--seed S] --out DIR [--views N] [--corners N] "
+       "[--scan-points N]",
+       "The whole calibration against firmware_sim with known truth: stereo on rendered 3 mm "
+       "boards, X_EW from a rendered 10 mm board, X_RW from the simulated arm (kinematic error "
+       "on) touching board corners, and the paper's plane-scan check; prints every figure beside "
+       "the paper's and writes DIR/stereo.yaml, DIR/X_EW.yaml, DIR/X_RW.yaml.",
+       simulate_command},
   };
 }
 

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <limits>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -28,21 +29,11 @@ Detection detect(const std::filesystem::path& path, const ChessboardSpec& board)
     return d;
   }
   d.size = image.size();
-  const cv::Size pattern(board.cols, board.rows);
-  d.found = cv::findChessboardCorners(
-      image, pattern, d.corners,
-      cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK);
-  if (!d.found) {
-    // FAST_CHECK can miss low-contrast boards; try once more without it.
-    d.found = cv::findChessboardCorners(image, pattern, d.corners,
-                                        cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE);
-  }
+  d.found = find_chessboard_corners(image, board, d.corners);
   if (!d.found) {
     d.problem = "board not found in " + path.filename().string();
     return d;
   }
-  cv::cornerSubPix(image, d.corners, cv::Size(11, 11), cv::Size(-1, -1),
-                   cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01));
   return d;
 }
 
@@ -66,6 +57,44 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
+bool find_chessboard_corners(const cv::Mat& grey, const ChessboardSpec& board,
+                             std::vector<cv::Point2f>& corners) {
+  const cv::Size pattern(board.cols, board.rows);
+  // FAST_CHECK can miss low-contrast boards, and histogram normalisation hurts dim, grazing views
+  // under an endoscope's light falloff: the searches go from the quickest to the most tolerant.
+  // Not findChessboardCornersSB: it accepts part of a larger board, so a wrong --board would
+  // pass unnoticed.
+  const int kFlagSets[] = {
+      cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK,
+      cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE, cv::CALIB_CB_ADAPTIVE_THRESH};
+  bool found = false;
+  for (const int flags : kFlagSets) {
+    found = cv::findChessboardCorners(grey, pattern, corners, flags);
+    if (found) break;
+  }
+  if (!found) return false;
+  // A window wider than a square pulls the refinement towards the next corner's edges: keep it
+  // within 40 % of the smallest spacing between neighbours, and at most OpenCV's usual 11.
+  const auto corner = [&](int i, int j) {
+    return corners[static_cast<std::size_t>(j * board.cols + i)];
+  };
+  double spacing = std::numeric_limits<double>::infinity();
+  for (int j = 0; j < board.rows; ++j) {
+    for (int i = 0; i < board.cols; ++i) {
+      if (i + 1 < board.cols) {
+        spacing = std::min(spacing, cv::norm(corner(i + 1, j) - corner(i, j)));
+      }
+      if (j + 1 < board.rows) {
+        spacing = std::min(spacing, cv::norm(corner(i, j + 1) - corner(i, j)));
+      }
+    }
+  }
+  const int half_window = std::clamp(static_cast<int>(0.4 * spacing), 2, 11);
+  cv::cornerSubPix(grey, corners, cv::Size(half_window, half_window), cv::Size(-1, -1),
+                   cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 40, 0.001));
+  return true;
+}
+
 double StereoCalibration::baseline_m() const { return T.empty() ? 0.0 : cv::norm(T); }
 
 std::vector<std::filesystem::path> glob_paths(const std::string& pattern) {
@@ -83,8 +112,9 @@ Result<StereoCalibration> calibrate_stereo(const std::vector<StereoImagePair>& p
                                            const ChessboardSpec& board,
                                            const StereoCalibrationOptions& options) {
   if (board.cols < 2 || board.rows < 2 || !(board.square_m > 0.0)) {
-    return Status{StatusCode::kInvalidArgument, "board needs at least 2x2 inner corners and a "
-                                                "positive square size"};
+    return Status{StatusCode::kInvalidArgument,
+                  "board needs at least 2x2 inner corners and a "
+                  "positive square size"};
   }
   StereoCalibration c;
   std::vector<std::vector<cv::Point2f>> left_points, right_points;
@@ -175,7 +205,8 @@ Result<StereoCalibration> calibrate_stereo(const std::vector<StereoImagePair>& p
       }
     }
   } catch (const cv::Exception& e) {
-    return Status{StatusCode::kInvalidArgument, std::string("OpenCV calibration failed: ") + e.what()};
+    return Status{StatusCode::kInvalidArgument,
+                  std::string("OpenCV calibration failed: ") + e.what()};
   }
   c.pairs_used = static_cast<int>(left_points.size());
   return c;

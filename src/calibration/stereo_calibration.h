@@ -74,6 +74,12 @@ void save_stereo_calibration(const std::filesystem::path& path, const StereoCali
 /// Writes ROS camera_info YAML files for each eye (as dVRK video pipelines use them).
 void save_ros_camera_info(const std::filesystem::path& dir, const StereoCalibration& c);
 
+/// Finds the board's inner corners in an 8-bit grey image and refines them to sub-pixel accuracy
+/// (OpenCV's order, index j * cols + i). The refinement window follows the corner spacing so that
+/// it never reaches the neighbouring corners on small or distant boards. False when not found.
+bool find_chessboard_corners(const cv::Mat& grey, const ChessboardSpec& board,
+                             std::vector<cv::Point2f>& corners);
+
 /// Sorted paths matching a shell glob; empty when nothing matches.
 std::vector<std::filesystem::path> glob_paths(const std::string& pattern);
 

@@ -3,3 +3,4 @@ needlepick_add_test(NAME app_cli_test
   LIBS needlepick_app_lib LABELS unit)
 add_dependencies(app_cli_test needlepick)
 include(bench.cmake)
+include(calibrate_sim.cmake)

@@ -44,18 +44,19 @@ double opencv_sample_rms(const std::vector<StereoImagePair>& pairs) {
   }
   std::vector<cv::Point3f> board;
   for (int i = 0; i < 6; ++i) {
-    for (int j = 0; j < 9; ++j) board.emplace_back(0.025f * static_cast<float>(j), 0.025f * static_cast<float>(i), 0.0f);
+    for (int j = 0; j < 9; ++j)
+      board.emplace_back(0.025f * static_cast<float>(j), 0.025f * static_cast<float>(i), 0.0f);
   }
   const std::vector<std::vector<cv::Point3f>> object(pl.size(), board);
   cv::Mat K1 = cv::initCameraMatrix2D(object, pl, size, 0);
   cv::Mat K2 = cv::initCameraMatrix2D(object, pr, size, 0);
   cv::Mat D1, D2, R, T, E, F;
-  return cv::stereoCalibrate(object, pl, pr, K1, D1, K2, D2, size, R, T, E, F,
-                             cv::CALIB_FIX_ASPECT_RATIO | cv::CALIB_ZERO_TANGENT_DIST |
-                                 cv::CALIB_USE_INTRINSIC_GUESS | cv::CALIB_SAME_FOCAL_LENGTH |
-                                 cv::CALIB_RATIONAL_MODEL | cv::CALIB_FIX_K3 | cv::CALIB_FIX_K4 |
-                                 cv::CALIB_FIX_K5,
-                             cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-5));
+  return cv::stereoCalibrate(
+      object, pl, pr, K1, D1, K2, D2, size, R, T, E, F,
+      cv::CALIB_FIX_ASPECT_RATIO | cv::CALIB_ZERO_TANGENT_DIST | cv::CALIB_USE_INTRINSIC_GUESS |
+          cv::CALIB_SAME_FOCAL_LENGTH | cv::CALIB_RATIONAL_MODEL | cv::CALIB_FIX_K3 |
+          cv::CALIB_FIX_K4 | cv::CALIB_FIX_K5,
+      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-5));
 }
 
 }  // namespace
@@ -99,7 +100,8 @@ TEST_CASE("Stereo calibration of the opencv-doc photographs", "[calibration][ste
   }
 }
 
-TEST_CASE("Stereo calibration rejects and reports pairs without the board", "[calibration][stereo]") {
+TEST_CASE("Stereo calibration rejects and reports pairs without the board",
+          "[calibration][stereo]") {
   auto pairs = opencv_doc_pairs();
   REQUIRE(pairs.size() >= 4);
   // A blank image as the right half of one pair.

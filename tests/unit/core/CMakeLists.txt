@@ -3,4 +3,4 @@ needlepick_add_test(NAME core_test
   LIBS needlepick_core LABELS unit)
 needlepick_add_test(NAME core_handoff_test
   SOURCES spsc_queue_test.cc latest_value_test.cc
-  LIBS needlepick_core LABELS "unit;threaded")
+  LIBS needlepick_core LABELS threaded)
