@@ -5,8 +5,10 @@
 
 #include "app/robot_bringup.h"
 #include "app/system_config.h"
+#include "calibration/transform_file.h"
 #include "kinematics/psm_model.h"
 #include "robot_io/robot_io_factory.h"
+#include "vision/stereo_rig.h"
 
 namespace needlepick::app {
 namespace {
@@ -21,6 +23,12 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
   }
   const PsmModel model(load_psm_kinematics(cfg.kinematics_file));
+  // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
+  // start-up naming the file and field (ConfigError).
+  const StereoRig rig =
+      StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
+  const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
+  const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
 
   std::cerr << "needlepick: the real-time pipeline and server are not built yet; running the "
                "kinematics demo instead\n";
@@ -49,6 +57,11 @@ nlohmann::json run(const std::vector<std::string>& raw) {
                    "robot bring-up failed: " + bringup.status.message(), 1);
   }
   return {{"mode", "kinematics_demo"},
+          {"calibration",
+           {{"stereo", cfg.stereo_file.string()},
+            {"baseline_m", rig.baseline_m()},
+            {"X_EW", to_row_major(X_EW)},
+            {"X_RW", to_row_major(X_RW)}}},
           {"robot_io",
            {{"backend", robot->backend()},
             {"enabled_after_s", bringup.enabled_after_s},

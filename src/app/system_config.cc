@@ -26,6 +26,25 @@ SystemConfig load_system_config(const std::filesystem::path& path) {
   ConfigReader robot_io = root.optional_object("robot_io");
   cfg.robot_io = parse_robot_io_config(robot_io, dir);
   robot_io.finish();
+  ConfigReader calibration = root.object("calibration");
+  auto calibration_file = [&](const char* key) {
+    const std::filesystem::path file = dir / calibration.string(key);
+    if (!std::filesystem::exists(file)) {
+      calibration.fail(key, "file " + file.string() + " does not exist");
+    }
+    return file;
+  };
+  cfg.stereo_file = calibration_file("stereo");
+  cfg.X_EW_file = calibration_file("X_EW");
+  cfg.X_RW_file = calibration_file("X_RW");
+  const std::vector<double> size = calibration.numbers("image_size_px", 2);
+  if (size[0] < 16 || size[1] < 16 || size[0] > 8192 || size[1] > 8192 ||
+      size[0] != static_cast<int>(size[0]) || size[1] != static_cast<int>(size[1])) {
+    calibration.fail("image_size_px", "must be two whole pixel counts in [16, 8192]");
+  }
+  cfg.image_width_px = static_cast<int>(size[0]);
+  cfg.image_height_px = static_cast<int>(size[1]);
+  calibration.finish();
   ConfigReader server = root.optional_object("server");
   cfg.listen = server.string("listen", "127.0.0.1:8080");
   server.finish();

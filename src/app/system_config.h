@@ -16,6 +16,15 @@ struct SystemConfig {
   std::filesystem::path kinematics_file;
   /// Which robot backend and its settings ("robot_io"). Default: the simulated arm.
   RobotIoConfig robot_io;
+  /// Calibration files ("calibration"): the stereo rig (OpenCV YAML), X_EW (workspace in the
+  /// left camera) and X_RW (workspace in the robot base). Required: never a silent default.
+  std::filesystem::path stereo_file;
+  std::filesystem::path X_EW_file;
+  std::filesystem::path X_RW_file;
+  /// Image size the cameras deliver ("calibration/image_size_px"); the stereo file must match.
+  /// Default 640x480.
+  int image_width_px = 640;
+  int image_height_px = 480;
   /// Address the API serves on. Default 127.0.0.1:8080.
   std::string listen = "127.0.0.1:8080";
 };

@@ -164,3 +164,62 @@ TEST_CASE("calibrate register finds X_RW and flags the outlier", "[app][cli]") {
   std::filesystem::remove(pairs);
   std::filesystem::remove(out);
 }
+
+TEST_CASE("run refuses missing, corrupt or mismatched calibration naming file and field",
+          "[app][cli][calibration]") {
+  const auto dir = std::filesystem::temp_directory_path() / "needlepick_cli_calibration";
+  std::filesystem::create_directories(dir);
+  const std::string config_dir = NEEDLEPICK_CONFIG_DIR;
+  nlohmann::json cfg = nlohmann::json::parse(std::ifstream(config_dir + "/system.sim.json"));
+  cfg["robot"]["kinematics"] = config_dir + "/robot/psm_lnd400006.json";
+  cfg["robot_io"]["sim"]["config"] = config_dir + "/firmware_sim.json";
+  for (const char* key : {"stereo", "X_EW", "X_RW"}) {
+    cfg["calibration"][key] = config_dir + "/" + cfg["calibration"][key].get<std::string>();
+  }
+  const auto path = dir / "system.json";
+  auto run_with = [&](const nlohmann::json& c) {
+    std::ofstream(path) << c.dump();
+    return run("run --config " + path.string());
+  };
+  SECTION("the shipped calibration loads") {
+    const Run r = run_with(cfg);
+    REQUIRE(r.exit_code == 0);
+    CHECK(r.json()["calibration"]["baseline_m"].get<double>() == Approx(0.0055).margin(0.0002));
+  }
+  SECTION("missing file") {
+    nlohmann::json c = cfg;
+    c["calibration"]["X_RW"] = (dir / "absent.yaml").string();
+    const Run r = run_with(c);
+    CHECK(r.exit_code == 1);
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(),
+               Catch::Contains("/calibration/X_RW"));
+  }
+  SECTION("corrupt stereo file") {
+    const auto bad = dir / "stereo.yaml";
+    std::ofstream(bad) << "%YAML:1.0\nK1: [1, 2\n";
+    nlohmann::json c = cfg;
+    c["calibration"]["stereo"] = bad.string();
+    const Run r = run_with(c);
+    CHECK(r.exit_code == 1);
+    CHECK(r.json()["error"]["code"] == "config");
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains(bad.string()));
+  }
+  SECTION("image size mismatch") {
+    nlohmann::json c = cfg;
+    c["calibration"]["image_size_px"] = {1920, 1080};
+    const Run r = run_with(c);
+    CHECK(r.exit_code == 1);
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains("image_size"));
+  }
+  SECTION("X_EW file holding a non-rotation") {
+    const auto bad = dir / "X_EW.yaml";
+    std::ofstream(bad) << "%YAML:1.0\nX_EW: !!opencv-matrix\n  rows: 4\n  cols: 4\n  dt: d\n"
+                          "  data: [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n";
+    nlohmann::json c = cfg;
+    c["calibration"]["X_EW"] = bad.string();
+    const Run r = run_with(c);
+    CHECK(r.exit_code == 1);
+    CHECK_THAT(r.json()["error"]["message"].get<std::string>(), Catch::Contains("rigid transform"));
+  }
+  std::filesystem::remove_all(dir);
+}
