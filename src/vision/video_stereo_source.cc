@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <filesystem>
 #include <stdexcept>
 #include <string>
 
@@ -16,6 +17,15 @@ bool is_device_index(const std::string& s) {
 
 void open_capture(cv::VideoCapture& capture, const std::string& uri, const char* what) {
   if (uri.empty()) throw std::runtime_error(std::string("video source: '") + what + "' is empty");
+  // A plain file path that does not exist is reported as such; handing it to VideoCapture would
+  // make OpenCV probe every backend (cameras, USB, GStreamer) before failing with less to say.
+  const bool looks_like_path = !is_device_index(uri) && uri.find("://") == std::string::npos &&
+                               uri.find('!') == std::string::npos &&
+                               uri.find('%') == std::string::npos;
+  if (looks_like_path && !std::filesystem::exists(uri)) {
+    throw std::runtime_error(std::string("video source: ") + what + " file '" + uri +
+                             "' does not exist");
+  }
   const bool ok = is_device_index(uri) ? capture.open(std::stoi(uri)) : capture.open(uri);
   if (!ok || !capture.isOpened()) {
     throw std::runtime_error(std::string("video source: cannot open ") + what + " '" + uri + "'");
