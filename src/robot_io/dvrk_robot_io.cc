@@ -6,29 +6,16 @@
 #include <utility>
 #include <variant>
 
-// g++ 12 reports "potential null pointer dereference" inside Boost.Asio's scheduler after
-// inlining (a false positive, GCC bug 105580 family); the warning is attributed to the header's
-// lines, so silencing it for the includes alone keeps it active for our code.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wnull-dereference"
-#include <boost/asio/io_context.hpp>
-#include <boost/asio/ip/udp.hpp>
-#pragma GCC diagnostic pop
+#include "robot_io/udp_support.h"
 
 namespace needlepick {
 namespace {
 
-namespace asio = boost::asio;
-using asio::ip::udp;
+namespace asio = udp_support::asio;
+using udp_support::udp;
 
-// The one place socket errors become a Status.
-Status fail(const boost::system::error_code& ec, std::string_view what) {
-  return Status{StatusCode::kUnavailable, std::string(what) + ": " + ec.message()};
-}
-
-bool is_would_block(const boost::system::error_code& ec) {
-  return ec == asio::error::would_block || ec == asio::error::try_again;
-}
+using udp_support::fail;
+using udp_support::is_would_block;
 
 }  // namespace
 
