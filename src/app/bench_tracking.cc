@@ -155,8 +155,9 @@ class RecoveryCounter {
 
 class MethodScore {
  public:
-  void add(const FrameTruth& truth, const Markers3d& markers, const NeedleEstimate& needle,
-           double work_s) {
+  /// `model`: gives the markers' positions implied by a needle pose ("fully tracked" frames).
+  void add(const FrameTruth& truth, const NeedleModel& model, const Markers3d& markers,
+           const NeedleEstimate& needle, double work_s) {
     ++frames_;
     work_s_.push_back(work_s);
     (truth.any_hidden ? work_occluded_s_ : work_clear_s_).push_back(work_s);
@@ -206,6 +207,20 @@ class MethodScore {
       case NeedleTrackState::kLost:
         break;
     }
+    // Fully tracked: the output knows where all three markers are (measured, or implied by the
+    // needle pose while some are hidden), each within kCorrectWithin_m of the truth.
+    bool fully = needle.state != NeedleTrackState::kLost;
+    for (std::size_t i = 0; i < kMarkerCount && fully; ++i) {
+      const Vector3 p_E = markers[i].valid ? markers[i].p_E
+                                           : Vector3(needle.X_EN * model.marker_N(kAllMarkers[i]));
+      fully = (p_E - truth.p_E_markers[i]).norm() <= kCorrectWithin_m;
+    }
+    if (fully) {
+      ++by_hidden_[hidden].fully_tracked;
+      ++fully_tracked_;
+      if (truth.any_hidden) ++fully_tracked_occluded_;
+    }
+    if (truth.any_hidden) ++occluded_frames_;
     if (needle.state != NeedleTrackState::kLost) {
       needle_position_m_.push_back((needle.X_EN.translation() - truth.X_EN.translation()).norm());
       const double c =
@@ -255,7 +270,8 @@ class MethodScore {
     for (const ByHidden& bh : by_hidden_) {
       by_hidden.push_back({{"frames", bh.frames},
                            {"all_markers_found", bh.all_found},
-                           {"needle_tracked", bh.needle_tracked}});
+                           {"needle_tracked", bh.needle_tracked},
+                           {"fully_tracked", bh.fully_tracked}});
     }
     const double nan = std::numeric_limits<double>::quiet_NaN();
     return {
@@ -269,6 +285,8 @@ class MethodScore {
         {"needle_normal_error_deg", needle_normal},
         {"needle_normal_error_deg_three_markers", summary(needle_normal_tracked_rad_, 180.0 / kPi)},
         {"needle_tracked_fraction", fraction(needle_tracked_ + needle_partial_, frames_)},
+        {"fully_tracked_fraction", fraction(fully_tracked_, frames_)},
+        {"fully_tracked_fraction_occluded", fraction(fully_tracked_occluded_, occluded_frames_)},
         {"needle_states",
          {{"tracked", needle_tracked_},
           {"partial", needle_partial_},
@@ -305,6 +323,9 @@ class MethodScore {
   std::size_t detected_unoccluded_ = 0;
   std::size_t needle_tracked_ = 0;
   std::size_t needle_partial_ = 0;
+  std::size_t fully_tracked_ = 0;
+  std::size_t fully_tracked_occluded_ = 0;
+  std::size_t occluded_frames_ = 0;
   std::vector<double> work_s_;
   std::vector<double> work_clear_s_;
   std::vector<double> work_occluded_s_;
@@ -319,6 +340,7 @@ class MethodScore {
     std::size_t frames = 0;
     std::size_t all_found = 0;
     std::size_t needle_tracked = 0;
+    std::size_t fully_tracked = 0;
   };
   std::array<ByHidden, kMarkerCount + 1> by_hidden_{};
 };
@@ -713,13 +735,13 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
     }
 
     const FrameTruth ft = frame_truth(truth);
-    ours_score.add(ft, out->markers_E, out->needle, ours_s);
+    ours_score.add(ft, needle_model, out->markers_E, out->needle, ours_s);
     ++mode_counts[static_cast<std::size_t>(out->observation.mode)];
     for (std::size_t i = 0; i < peers.size(); ++i) {
       const auto p0 = SteadyTime::now();
       peers[i].step(left, right, stamp, peer_markers, peer_needle);
       const double peer_s = seconds_between(p0, SteadyTime::now());
-      peer_scores[i].add(ft, peer_markers, peer_needle, peer_s);
+      peer_scores[i].add(ft, needle_model, peer_markers, peer_needle, peer_s);
     }
 
     std::size_t hidden = 0;

@@ -52,6 +52,8 @@ MarkerTracker::MarkerTracker(const StereoRig& rig, const NeedleModel& model,
   require(config.distance_tolerance_m > 0.0, "distance_tolerance_m", "must be > 0");
   require(config.identity_memory_s >= 0.0, "identity_memory_s", "must be >= 0");
   require(config.identity_memory_gate_m > 0.0, "identity_memory_gate_m", "must be > 0");
+  require(config.reacquire_half_px >= 4.0, "reacquire_half_px", "must be >= 4");
+  require(config.full_search_every_frames >= 1, "full_search_every_frames", "must be >= 1");
   require(config.nominal_frame_period_s > 0.0, "nominal_frame_period_s", "must be > 0");
   manual_ = config.initialisation == "manual";
   const double r = config.measurement_noise_px * config.measurement_noise_px;
@@ -74,6 +76,8 @@ void MarkerTracker::reset() {
     }
   }
   memory_ = {};
+  have_triple_ = false;
+  frames_with_lost_ = 0;
   have_stamp_ = false;
   rois_pending_ = false;
 }
@@ -163,16 +167,88 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     out.mode = all_alive ? TrackerMode::kTracking : TrackerMode::kWindowSearch;
   } else {
     bool all_alive = true;
-    for (const auto& eye_tracks : tracks_) {
-      for (const Track& t : eye_tracks) all_alive = all_alive && t.alive;
+    bool any_stereo_alive = false;
+    for (std::size_t m = 0; m < kMarkerCount; ++m) {
+      all_alive = all_alive && tracks_[kLeft][m].alive && tracks_[kRight][m].alive;
+      any_stereo_alive = any_stereo_alive || (tracks_[kLeft][m].alive && tracks_[kRight][m].alive);
     }
-    if (all_alive && track_in_windows(left, right, false, out)) {
+    frames_with_lost_ = all_alive ? 0 : frames_with_lost_ + 1;
+    const bool periodic_full =
+        !all_alive && frames_with_lost_ % config_.full_search_every_frames == 0;
+    const bool windowed = all_alive || (any_stereo_alive && !periodic_full &&
+                                        plan_reacquisition(left.size()));
+    if (windowed && track_in_windows(left, right, false, out)) {
       out.mode = TrackerMode::kTracking;
     } else {
       full_search(left, right, out);
       out.mode = TrackerMode::kFullSearch;
     }
   }
+}
+
+bool MarkerTracker::plan_reacquisition(cv::Size image_size) {
+  for (auto& eye_tracks : tracks_) {
+    for (Track& t : eye_tracks) t.reacquire = cv::Rect();
+  }
+  if (!have_triple_) return false;
+  // Where the visible markers are now (triangulated Kalman predictions) and were in the triple.
+  std::array<Vector3, kMarkerCount> now_E{};
+  std::array<bool, kMarkerCount> visible{};
+  std::size_t n_visible = 0;
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    const Track& l = tracks_[kLeft][m];
+    const Track& r = tracks_[kRight][m];
+    if (!l.alive || !r.alive) continue;
+    const TriangulatedPoint p = triangulator_.triangulate(l.predicted, r.predicted);
+    if (!p.p_E.allFinite()) continue;
+    now_E[m] = p.p_E;
+    visible[m] = true;
+    ++n_visible;
+  }
+  if (n_visible == 0) return false;
+  // The smallest rigid motion taking the triple's visible markers to now: with two markers, the
+  // rotation between their connecting vectors about their midpoint; with one, a translation.
+  Vector3 from_centre = Vector3::Zero(), to_centre = Vector3::Zero();
+  std::array<std::size_t, 2> seen{};
+  std::size_t k = 0;
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    if (!visible[m]) continue;
+    from_centre += last_triple_E_[m];
+    to_centre += now_E[m];
+    if (k < seen.size()) seen[k] = m;
+    ++k;
+  }
+  from_centre /= static_cast<double>(n_visible);
+  to_centre /= static_cast<double>(n_visible);
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  if (n_visible >= 2) {
+    const Vector3 a = last_triple_E_[seen[1]] - last_triple_E_[seen[0]];
+    const Vector3 b = now_E[seen[1]] - now_E[seen[0]];
+    if (a.norm() > 1e-6 && b.norm() > 1e-6) {
+      R = Eigen::Quaterniond::FromTwoVectors(a, b).toRotationMatrix();
+    }
+  }
+  const cv::Rect image(0, 0, image_size.width, image_size.height);
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    const bool lost = !tracks_[kLeft][m].alive || !tracks_[kRight][m].alive;
+    if (!lost) continue;
+    const Vector3 p_E = to_centre + R * (last_triple_E_[m] - from_centre);
+    for (std::size_t e = 0; e < 2; ++e) {
+      Track& t = tracks_[e][m];
+      if (t.alive) continue;  // still tracked in this eye: its own window is used
+      const cv::Point2d c = rig_.project(kEyes[e], p_E);
+      if (!std::isfinite(c.x) || !std::isfinite(c.y)) return false;
+      const double half = config_.reacquire_half_px;
+      const cv::Rect w(static_cast<int>(std::floor(c.x - half)),
+                       static_cast<int>(std::floor(c.y - half)),
+                       static_cast<int>(std::ceil(2.0 * half)) + 1,
+                       static_cast<int>(std::ceil(2.0 * half)) + 1);
+      if ((w & image).empty()) return false;  // predicted outside the image
+      t.reacquire = w;
+      t.reacquire_centre = c;
+    }
+  }
+  return true;
 }
 
 void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
@@ -189,12 +265,15 @@ void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>&
     const Track& t = tracks_[static_cast<std::size_t>(eye)][m];
     chosen[m] = -1;
     innovation[m] = 0.0;
-    if (!t.initialised || (!manual_ && !t.alive)) continue;
-    const double gate = (manual_ && !t.alive)
-                            ? config_.max_window_half_px
+    const bool reacquiring = !manual_ && !t.alive && !t.reacquire.empty();
+    if (!t.initialised || (!manual_ && !t.alive && !reacquiring)) continue;
+    const double gate = (manual_ && !t.alive) ? config_.max_window_half_px
+                        : reacquiring
+                            ? config_.reacquire_half_px * std::sqrt(2.0)
                             : std::max(config_.gate_px, config_.window_sigma_scale * t.sigma_px);
+    const cv::Point2d centre = reacquiring ? t.reacquire_centre : t.predicted;
     for (std::size_t b = 0; b < blobs.size() && n_options < options.size(); ++b) {
-      const double d = cv::norm(blobs[b].centroid_px - t.predicted);
+      const double d = cv::norm(blobs[b].centroid_px - centre);
       if (d <= gate) options[n_options++] = {d, m, static_cast<int>(b)};
     }
   }
@@ -219,7 +298,7 @@ bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, 
     windows_.clear();
     for (const Track& t : tracks_[e]) {
       const bool search = t.initialised && (manual || t.alive);
-      windows_.push_back(search ? window_of(t, manual) : cv::Rect());
+      windows_.push_back(search ? window_of(t, manual) : (manual ? cv::Rect() : t.reacquire));
     }
     detector_.detect_in_windows(eye == kLeft ? left : right, windows_, blobs_[e]);
     associate_in_windows(eye, eye == kLeft ? assignment.left : assignment.right,
@@ -327,6 +406,10 @@ bool MarkerTracker::build_observation(const Assignment& a, bool check_geometry,
     memory_[m].valid = true;
     memory_[m].p_E = p_E[m];
     memory_[m].stamp = stamp_;
+  }
+  if (out.stereo_count == kMarkerCount) {
+    have_triple_ = true;
+    last_triple_E_ = p_E;
   }
   return true;
 }

@@ -7,8 +7,13 @@
 // distances match the model's tip–middle, middle–tail and tip–tail distances wins; the model's
 // unequal gaps make tip and tail distinguishable. A frame with one marker hidden keeps the other
 // two identities (coasting tracks in tracking mode; 3D continuity with the last positions in a
-// full search). Whenever a marker is lost, or the windowed result is geometrically inconsistent,
-// the next search covers whole images, so a reappearing marker is recovered on the next frame.
+// full search). A lost marker is looked for in a re-acquisition window around where the rigid
+// needle puts it: the last frame that saw all three markers, moved by the smallest rigid motion
+// that takes its visible markers to where they are predicted now, projected into each eye. So a
+// reappearing marker is recovered on the next frame without searching whole images (which costs
+// 5–10x a windowed frame at 1080p). Whole images are searched when nothing is tracked, when no
+// prediction exists, when the windowed result is geometrically inconsistent, and every
+// `full_search_every_frames` frames while a marker stays lost (in case the prediction is off).
 //
 // Manual mode (the paper's procedure): tracking starts from user ROIs, identities are the ROI
 // labels, and lost markers are searched in windows grown around their last position, never in
@@ -61,6 +66,12 @@ struct MarkerTrackerConfig {
   double identity_memory_s = 0.5;
   /// ... but only when the marker is within this distance of it. Unit: m. Default 0.01.
   double identity_memory_gate_m = 0.01;
+  /// Half-size of the window in which a lost marker is re-acquired around its rigid
+  /// prediction. Unit: px. Default 60.
+  double reacquire_half_px = 60.0;
+  /// While a marker stays lost, whole images are searched on every this many frames (1: every
+  /// frame, the old behaviour). Default 5.
+  int full_search_every_frames = 5;
   /// Frame period assumed when stamps do not increase. Unit: s. Default 0.04.
   double nominal_frame_period_s = 0.04;
 };
@@ -94,6 +105,9 @@ class MarkerTracker {
     double half_extent_px = 6.0;
     cv::Point2d predicted{0.0, 0.0};
     double sigma_px = 0.0;
+    /// A lost track's re-acquisition window for this frame (empty: none).
+    cv::Rect reacquire;
+    cv::Point2d reacquire_centre{0.0, 0.0};
   };
   struct IdentityMemory {
     bool valid = false;
@@ -125,6 +139,8 @@ class MarkerTracker {
   bool build_observation(const Assignment& assignment, bool check_geometry, StereoObservation& out);
   void update_tracks(const Assignment& assignment, bool reinitialise);
   void predict_all(double dt);
+  /// Sets each lost track's re-acquisition window; returns false when a lost marker has none.
+  bool plan_reacquisition(cv::Size image_size);
   cv::Rect window_of(const Track& track, bool manual) const;
   void init_track(Track& track, const MarkerBlob& blob);
   double model_distance(std::size_t a, std::size_t b) const;
@@ -137,6 +153,10 @@ class MarkerTracker {
   MarkerDetector detector_;
   std::array<std::array<Track, kMarkerCount>, 2> tracks_;  // [eye][marker]
   std::array<IdentityMemory, kMarkerCount> memory_;
+  /// The markers of the last frame where all three were triangulated.
+  bool have_triple_ = false;
+  std::array<Vector3, kMarkerCount> last_triple_E_{};
+  int frames_with_lost_ = 0;
   bool have_stamp_ = false;
   Timestamp last_stamp_{0};
   Timestamp stamp_{0};

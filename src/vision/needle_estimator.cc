@@ -62,6 +62,7 @@ NeedleEstimator::NeedleEstimator(const NeedleModel& model, const NeedleEstimator
   require(config.max_fit_residual_m > 0.0, "max_fit_residual_m must be > 0");
   require(config.measurement_std_floor_m > 0.0, "measurement_std_floor_m must be > 0");
   require(config.partial_max_age_s >= 0.0, "partial_max_age_s must be >= 0");
+  require(config.single_marker_max_age_s >= 0.0, "single_marker_max_age_s must be >= 0");
   require(config.position_alpha > 0.0 && config.position_alpha <= 1.0,
           "position_alpha must be in (0, 1]");
   require(config.rotation_alpha > 0.0 && config.rotation_alpha <= 1.0,
@@ -135,6 +136,16 @@ bool NeedleEstimator::fit_two(const Markers3d& markers_E, const Pose& X_prior, P
   return true;
 }
 
+bool NeedleEstimator::fit_one(const Markers3d& markers_E, const Pose& X_prior, Pose& X_EN) const {
+  for (std::size_t i = 0; i < kMarkerCount; ++i) {
+    if (!markers_E[i].valid) continue;
+    X_EN = X_prior;
+    X_EN.translation() += markers_E[i].p_E - X_prior * model_.marker_N(kAllMarkers[i]);
+    return true;
+  }
+  return false;
+}
+
 void NeedleEstimator::predict(double dt, Pose& X_pred) const {
   X_pred = Pose::Identity();
   X_pred.linear() = rotation_exp(w_E_ * dt) * X_EN_.linear();
@@ -190,6 +201,25 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
       cov = (information / variance + prior.inverse()).inverse();
     }
     est.state = NeedleTrackState::kPartial;
+  } else if (count == 1 && initialised_ && config_.single_marker_max_age_s > 0.0 &&
+             stamp >= last_constrained_ &&
+             to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s) {
+    have = fit_one(markers_E, X_pred, X_meas) && X_meas.matrix().allFinite();
+    if (have) {
+      // Only the position of one point is observed: the prior, inflated by the time since the
+      // last constrained frame, with that point's information added.
+      const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
+      Matrix6 information = Matrix6::Zero();
+      for (std::size_t i = 0; i < kMarkerCount; ++i) {
+        if (markers_E[i].valid) information += point_information(model_.marker_N(kAllMarkers[i]));
+      }
+      Matrix6 prior = covariance_;
+      const double age = std::max(to_seconds(stamp - last_constrained_), 1e-3);
+      prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (1e-6 * age + floor2);
+      prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (0.25 * age + 1e-4);
+      cov = (information / floor2 + prior.inverse()).inverse();
+    }
+    est.state = NeedleTrackState::kPartial;
   }
   est.fit_residual_m = residual;
   if (!have) {
@@ -205,7 +235,8 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
     const Vector3 r_p = X_meas.translation() - X_pred.translation();
     const Vector3 r_w = rotation_log(X_meas.linear() * X_pred.linear().transpose());
     if (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad) {
-      if (++outliers_in_row_ < config_.outlier_reset_frames) {
+      // A one-marker frame never restarts the filter: it cannot tell a move from a wrong marker.
+      if (count < 2 || ++outliers_in_row_ < config_.outlier_reset_frames) {
         est.state = NeedleTrackState::kLost;
         est.outlier = true;
         est.X_EN = X_pred;
@@ -238,6 +269,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   covariance_ = cov;
   last_update_ = stamp;
   last_measurement_ = stamp;
+  if (count >= 2) last_constrained_ = stamp;
   est.X_EN = X_EN_;
   est.X_EN_measured = X_meas;
   est.v_E = v_E_;

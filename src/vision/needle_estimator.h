@@ -2,7 +2,8 @@
 // model's marker positions (frame N, see needle_model.h) to the measured ones, an uncertainty
 // from the fit residual, and an alpha-beta (constant-velocity) filter over time that rejects
 // outliers. Two-marker frames update the previous pose with the smallest motion that explains
-// them (the rotation about the line through the two markers is kept from the prediction).
+// them (the rotation about the line through the two markers is kept from the prediction);
+// one-marker frames, for a short time, only translate the prediction onto the marker.
 #pragma once
 
 #include <Eigen/Core>
@@ -24,6 +25,10 @@ struct NeedleEstimatorConfig {
   /// A two-marker frame is used only if the last pose is younger than this. Unit: s.
   /// Default 0.5.
   double partial_max_age_s = 0.5;
+  /// A one-marker frame (two hidden, e.g. under the instrument) translates the predicted pose
+  /// onto that marker, keeping the predicted rotation, but only this long after the last frame
+  /// with two or more markers. 0 disables. Unit: s. Default 0.5.
+  double single_marker_max_age_s = 0.5;
   /// Alpha-beta gains of the pose filter, in (0, 1]; alpha 1 and beta 0 disable smoothing.
   /// Defaults: position 0.7/0.3, rotation 0.6/0.2.
   double position_alpha = 0.7;
@@ -44,7 +49,7 @@ struct NeedleEstimatorConfig {
 
 enum class NeedleTrackState {
   kLost,     // no pose this frame (X_EN holds the last one, if any, for display only)
-  kPartial,  // two markers, pose completed from the previous estimate
+  kPartial,  // one or two markers, pose completed from the previous estimate
   kTracked,  // all three markers fitted
 };
 std::string_view needle_track_state_name(NeedleTrackState state);
@@ -91,6 +96,7 @@ class NeedleEstimator {
  private:
   bool fit_two(const Markers3d& markers_E, const Pose& X_EN_prior, Pose& X_EN,
                double& residual) const;
+  bool fit_one(const Markers3d& markers_E, const Pose& X_EN_prior, Pose& X_EN) const;
   void predict(double dt, Pose& X_pred) const;
 
   const NeedleModel& model_;
@@ -102,6 +108,8 @@ class NeedleEstimator {
   Eigen::Matrix<double, 6, 6> covariance_ = Eigen::Matrix<double, 6, 6>::Zero();
   Timestamp last_update_{0};
   Timestamp last_measurement_{0};
+  /// Last update from two or more markers.
+  Timestamp last_constrained_{0};
   int outliers_in_row_ = 0;
 };
 

@@ -82,6 +82,9 @@ MarkerTrackerConfig parse_tracker(ConfigReader r) {
   c.identity_memory_s = r.number("identity_memory_s", c.identity_memory_s, 0.0, 60.0);
   c.identity_memory_gate_m =
       r.number("identity_memory_gate_m", c.identity_memory_gate_m, 1e-4, 0.1);
+  c.reacquire_half_px = r.number("reacquire_half_px", c.reacquire_half_px, 4.0, 5000.0);
+  c.full_search_every_frames =
+      r.integer("full_search_every_frames", c.full_search_every_frames, 1, 1000);
   c.nominal_frame_period_s =
       r.number("nominal_frame_period_s", c.nominal_frame_period_s, 1e-4, 1.0);
   r.finish();
@@ -108,6 +111,8 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   c.measurement_std_floor_m =
       r.number("measurement_std_floor_m", c.measurement_std_floor_m, 1e-7, 0.01);
   c.partial_max_age_s = r.number("partial_max_age_s", c.partial_max_age_s, 0.0, 60.0);
+  c.single_marker_max_age_s =
+      r.number("single_marker_max_age_s", c.single_marker_max_age_s, 0.0, 60.0);
   c.position_alpha = r.number("position_alpha", c.position_alpha, 1e-3, 1.0);
   c.position_beta = r.number("position_beta", c.position_beta, 0.0, 0.999);
   c.rotation_alpha = r.number("rotation_alpha", c.rotation_alpha, 1e-3, 1.0);
@@ -180,6 +185,8 @@ nlohmann::json to_json(const VisionConfig& c) {
                   {"distance_tolerance_m", t.distance_tolerance_m},
                   {"identity_memory_s", t.identity_memory_s},
                   {"identity_memory_gate_m", t.identity_memory_gate_m},
+                  {"reacquire_half_px", t.reacquire_half_px},
+                  {"full_search_every_frames", t.full_search_every_frames},
                   {"nominal_frame_period_s", t.nominal_frame_period_s}};
   const TriangulatorConfig& g = c.triangulator;
   j["triangulator"] = {{"max_reprojection_error_px", g.max_reprojection_error_px},
@@ -192,6 +199,7 @@ nlohmann::json to_json(const VisionConfig& c) {
   j["estimator"] = {{"max_fit_residual_m", e.max_fit_residual_m},
                     {"measurement_std_floor_m", e.measurement_std_floor_m},
                     {"partial_max_age_s", e.partial_max_age_s},
+                    {"single_marker_max_age_s", e.single_marker_max_age_s},
                     {"position_alpha", e.position_alpha},
                     {"position_beta", e.position_beta},
                     {"rotation_alpha", e.rotation_alpha},

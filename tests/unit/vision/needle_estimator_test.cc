@@ -124,9 +124,22 @@ TEST_CASE("estimator: tracked, partial, outliers and smoothing", "[vision][needl
     CHECK(rotation_angle_between(e.X_EN_measured.linear(), X_EN.linear()) < 1e-9);
     CHECK(e.covariance.allFinite());
     CHECK(e.position_std_m > 0.0);
-    // One marker is not enough.
+    // One marker shortly after: the predicted pose translated onto it, rotation kept.
+    const Pose before = e.X_EN;
+    X_EN.translation() += Vector3(0.0005, 0.0, 0.0);
     t += dt;
     e = estimator.update(markers_at(model, X_EN, {false, true, false}), t);
+    CHECK(e.state == NeedleTrackState::kPartial);
+    CHECK(e.markers_used == 1);
+    CHECK((e.X_EN_measured * model.marker_N(MarkerId::kMiddle) -
+           X_EN * model.marker_N(MarkerId::kMiddle))
+              .norm() < 1e-9);
+    CHECK(rotation_angle_between(e.X_EN_measured.linear(), before.linear()) < 1e-6);
+    // One marker long after the last frame with two is not enough.
+    for (int i = 0; i < 14; ++i) {
+      t += dt;
+      e = estimator.update(markers_at(model, X_EN, {false, true, false}), t);
+    }
     CHECK(e.state == NeedleTrackState::kLost);
     // Two markers long after the last full fit are not trusted.
     t += from_seconds(0.6);
