@@ -175,8 +175,8 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     frames_with_lost_ = all_alive ? 0 : frames_with_lost_ + 1;
     const bool periodic_full =
         !all_alive && frames_with_lost_ % config_.full_search_every_frames == 0;
-    const bool windowed = all_alive || (any_stereo_alive && !periodic_full &&
-                                        plan_reacquisition(left.size()));
+    const bool windowed =
+        all_alive || (any_stereo_alive && !periodic_full && plan_reacquisition(left.size()));
     if (windowed && track_in_windows(left, right, false, out)) {
       out.mode = TrackerMode::kTracking;
     } else {
@@ -239,10 +239,9 @@ bool MarkerTracker::plan_reacquisition(cv::Size image_size) {
       const cv::Point2d c = rig_.project(kEyes[e], p_E);
       if (!std::isfinite(c.x) || !std::isfinite(c.y)) return false;
       const double half = config_.reacquire_half_px;
-      const cv::Rect w(static_cast<int>(std::floor(c.x - half)),
-                       static_cast<int>(std::floor(c.y - half)),
-                       static_cast<int>(std::ceil(2.0 * half)) + 1,
-                       static_cast<int>(std::ceil(2.0 * half)) + 1);
+      const cv::Rect w(
+          static_cast<int>(std::floor(c.x - half)), static_cast<int>(std::floor(c.y - half)),
+          static_cast<int>(std::ceil(2.0 * half)) + 1, static_cast<int>(std::ceil(2.0 * half)) + 1);
       if ((w & image).empty()) return false;  // predicted outside the image
       t.reacquire = w;
       t.reacquire_centre = c;
