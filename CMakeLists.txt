@@ -38,6 +38,8 @@ add_subdirectory(src/vision)
 add_subdirectory(src/calibration)
 add_subdirectory(src/robot_io)
 add_subdirectory(firmware_sim)
+add_subdirectory(src/control)
+add_subdirectory(src/evaluation)
 add_subdirectory(src/app)
 
 if(NEEDLEPICK_BUILD_TESTS)

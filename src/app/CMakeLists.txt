@@ -5,12 +5,13 @@ add_library(needlepick_app_lib
   bench_tracking.cc
   calibrate_command.cc
   cli.cc
+  evaluate_command.cc
   kinematics_command.cc
   robot_bringup.cc
   run_command.cc
   system_config.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io
-  needlepick_firmware_renderer ${OpenCV_LIBS})
+  needlepick_firmware_renderer needlepick_evaluation ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_app_lib SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(needlepick_app_lib PRIVATE

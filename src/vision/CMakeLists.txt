@@ -11,6 +11,7 @@ add_library(needlepick_vision
   perception.cc
   stereo_rig.cc
   stereo_source.cc
+  tool_marker_observer.cc
   triangulator.cc
   video_stereo_source.cc
   vision_config.cc)

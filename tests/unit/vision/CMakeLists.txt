@@ -9,3 +9,4 @@ needlepick_add_test(NAME vision_test
     stereo_source_test.cc
     vision_config_test.cc
   LIBS needlepick_vision LABELS unit)
+include(tool_marker.cmake)

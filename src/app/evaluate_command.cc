@@ -1,0 +1,98 @@
+#include "app/evaluate_command.h"
+
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <limits>
+
+#include "app/system_config.h"
+#include "control/task_config.h"
+#include "evaluation/evaluation.h"
+#include "evaluation/report.h"
+#include "firmware_sim/arm_config.h"
+#include "firmware_sim/render_config.h"
+#include "firmware_sim/scene_config.h"
+#include "robot_io/robot_io_config.h"
+#include "vision/vision_config.h"
+
+namespace needlepick::app {
+namespace {
+
+nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
+  const Arguments args(
+      raw, {"trials", "seed", "config", "out", "jobs", "task", "vision", "scene", "camera"},
+      {"no-compare"});
+  evaluation::EvaluationOptions options;
+  options.trials = static_cast<int>(args.integer("trials", options.trials, 1, 100000));
+  options.seed =
+      static_cast<std::uint64_t>(args.integer("seed", 1, 0, std::numeric_limits<long long>::max()));
+  options.jobs = static_cast<int>(args.integer("jobs", 1, 1, 64));
+  options.compare_tool_loop_off = !args.has("no-compare");
+
+  const SystemConfig cfg =
+      load_system_config(args.optional("config").value_or(default_system_config_path().string()));
+  if (cfg.robot_io.backend != "sim") {
+    throw usage_error(
+        "evaluate runs the simulated dVRK: --config must select robot_io.backend "
+        "\"sim\", got \"" +
+        cfg.robot_io.backend + "\"");
+  }
+  evaluation::SetupPaths paths;
+  paths.kinematics = cfg.kinematics_file;
+  paths.firmware_sim = cfg.robot_io.sim.config_file.empty() ? default_firmware_sim_config_path()
+                                                            : cfg.robot_io.sim.config_file;
+  paths.scene = args.optional("scene").value_or(firmware_sim::default_scene_config_path().string());
+  paths.camera =
+      args.optional("camera").value_or(firmware_sim::default_renderer_config_path().string());
+  paths.stereo_calibration = cfg.stereo_file;
+  paths.X_EW = cfg.X_EW_file;
+  paths.X_RW = cfg.X_RW_file;
+  paths.vision = args.optional("vision").value_or(default_vision_config_path().string());
+  paths.task = args.optional("task").value_or(control::default_task_config_path().string());
+  const evaluation::TrialSetup setup = evaluation::load_trial_setup(paths);
+
+  std::cerr << "evaluate: " << options.trials << " trials, seed " << options.seed << ", "
+            << options.jobs << " job(s), tool loop on"
+            << (options.compare_tool_loop_off ? " then off" : "") << "\n";
+  const auto wall_start = std::chrono::steady_clock::now();
+  const evaluation::Progress progress = [](const char* mode, int done, int of,
+                                           const std::vector<evaluation::TrialResult>& so_far) {
+    int grasped = 0, ready = 0;
+    for (const auto& r : so_far) {
+      grasped += r.grasped ? 1 : 0;
+      ready += r.suture_ready ? 1 : 0;
+    }
+    const evaluation::TrialResult& last = so_far.back();
+    std::cerr << "evaluate [tool loop " << mode << "] trial " << done << "/" << of << ": #"
+              << last.trial << " " << last.outcome << " (" << last.reason << ")"
+              << ", grasped " << grasped << "/" << done << ", suture-ready " << ready << "/" << done
+              << "\n";
+  };
+  nlohmann::json results = evaluation::evaluate(setup, options, progress);
+  results["wall_time_s"] =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  results["jobs"] = options.jobs;
+  if (const auto out = args.optional("out")) {
+    evaluation::write_report(results, *out);
+    results["out"] = *out;
+  }
+  return results;
+}
+
+}  // namespace
+
+std::vector<Subcommand> evaluate_commands() {
+  return {
+      {"evaluate",
+       "needlepick evaluate [--trials N] [--seed S] [--config FILE] [--out DIR] [--jobs N] "
+       "[--no-compare] [--task FILE] [--vision FILE] [--scene FILE] [--camera FILE]",
+       "The paper's protocol in lock-step simulation: per trial the assistant moves the needle "
+       "to a random pose and holds it; the tool follows, approaches, grasps and returns. Runs "
+       "every trial with the tool loop on and (unless --no-compare) off; prints the aggregate "
+       "and per-trial results; --out DIR writes report.md, report.json and SVG plots. Progress "
+       "on stderr. Defaults: 40 trials, seed 1, the simulated system config, 1 job.",
+       evaluate_command},
+  };
+}
+
+}  // namespace needlepick::app

@@ -1,0 +1,15 @@
+# control library (issue 6, DESIGN A5): the task state machine, PBVS, stationarity, grasp
+# planning, trajectories and the 1 kHz joint control stage. Step objects only: no threads.
+add_library(needlepick_control
+  task_config.cc
+  pbvs.cc
+  stationarity.cc
+  grasp_planner.cc
+  trajectory.cc
+  joint_controller.cc
+  task_controller.cc)
+target_link_libraries(needlepick_control PUBLIC needlepick_kinematics needlepick_vision
+  needlepick_robot_io_api)
+target_compile_definitions(needlepick_control PRIVATE
+  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
+needlepick_target(needlepick_control)

@@ -1,0 +1,11 @@
+# evaluation library (issue 6): the lock-step runner of the paper's protocol on the simulated
+# dVRK, and the report (Markdown, JSON, SVG plots).
+add_library(needlepick_evaluation
+  report.cc
+  lockstep_trial.cc
+  evaluation.cc)
+target_link_libraries(needlepick_evaluation PUBLIC needlepick_control needlepick_robot_io
+  needlepick_firmware_renderer needlepick_calibration)
+target_compile_definitions(needlepick_evaluation PRIVATE
+  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
+needlepick_target(needlepick_evaluation)

@@ -1,0 +1,172 @@
+#include "evaluation/evaluation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <mutex>
+
+#include "pipeline/parallel_for.h"
+
+namespace needlepick::evaluation {
+namespace {
+
+nlohmann::json number_or_null(double v) {
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
+
+double quantile(std::vector<double> v, double q) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(v.begin(), v.end());
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const auto lo = static_cast<std::size_t>(std::floor(pos));
+  const std::size_t hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
+}
+
+double mean_of(const std::vector<double>& v) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  double s = 0.0;
+  for (double x : v) s += x;
+  return s / static_cast<double>(v.size());
+}
+
+nlohmann::json stats(const std::vector<double>& v, double scale) {
+  std::vector<double> s;
+  s.reserve(v.size());
+  for (double x : v) s.push_back(x * scale);
+  return {{"count", s.size()},
+          {"mean", number_or_null(mean_of(s))},
+          {"median", number_or_null(quantile(s, 0.5))},
+          {"p25", number_or_null(quantile(s, 0.25))},
+          {"p75", number_or_null(quantile(s, 0.75))},
+          {"min", number_or_null(quantile(s, 0.0))},
+          {"max", number_or_null(quantile(s, 1.0))}};
+}
+
+nlohmann::json optional_mm(const std::optional<double>& v, double scale = 1e3) {
+  return v ? number_or_null(*v * scale) : nlohmann::json(nullptr);
+}
+
+nlohmann::json vec_mm(const Vector3& v) { return {v.x() * 1e3, v.y() * 1e3, v.z() * 1e3}; }
+
+}  // namespace
+
+std::uint64_t trial_seed(std::uint64_t seed, int trial) {
+  std::uint64_t z = seed * 0x100000001b3ULL + static_cast<std::uint64_t>(trial) + 1;
+  z += 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+nlohmann::json trial_json(const TrialResult& r) {
+  return {{"trial", r.trial},
+          {"seed", r.seed},
+          {"outcome", r.outcome},
+          {"reason", r.reason},
+          {"final_state", r.final_state},
+          {"task_time_s", r.task_time_s ? nlohmann::json(*r.task_time_s) : nlohmann::json(nullptr)},
+          {"time_from_start_s",
+           r.time_from_start_s ? nlohmann::json(*r.time_from_start_s) : nlohmann::json(nullptr)},
+          {"grasp_error_mm", optional_mm(r.grasp_error_m)},
+          {"miss_distance_mm", optional_mm(r.miss_distance_m)},
+          {"arc_error_mm", optional_mm(r.arc_error_m)},
+          {"plane_error_deg", optional_mm(r.plane_error_rad, 180.0 / 3.14159265358979323846)},
+          {"approach_error_mm", r.closed ? vec_mm(r.approach_error_W) : nlohmann::json(nullptr)},
+          {"path_error_mm",
+           r.closed ? nlohmann::json(r.approach_error_W.norm() * 1e3) : nlohmann::json(nullptr)},
+          {"ideal_W_mm", r.closed ? vec_mm(r.ideal_W) : nlohmann::json(nullptr)},
+          {"reached_W_mm", r.closed ? vec_mm(r.reached_W) : nlohmann::json(nullptr)},
+          {"unsafe_events", r.unsafe_events},
+          {"unsafe_by_kind", r.unsafe_by_kind},
+          {"first_unsafe_event", r.first_unsafe_event},
+          {"tool_observations", r.tool_observations},
+          {"grasp_attempts", r.grasp_attempts},
+          {"events", r.events},
+          {"plan_needle_position_error_mm", optional_mm(r.plan_needle_position_error_m)},
+          {"plan_needle_normal_error_deg",
+           optional_mm(r.plan_needle_normal_error_rad, 180.0 / 3.14159265358979323846)},
+          {"plan_needle_x_error_deg",
+           optional_mm(r.plan_needle_x_error_rad, 180.0 / 3.14159265358979323846)},
+          {"frames", r.frames}};
+}
+
+nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop) {
+  int grasped = 0, ready = 0, near = 0, far = 0, aborted = 0;
+  std::uint64_t unsafe = 0;
+  std::vector<double> grasp_err, path_err, task_time, from_start;
+  std::array<std::vector<double>, 3> axis;
+  nlohmann::json trials = nlohmann::json::array();
+  for (const TrialResult& r : results) {
+    if (r.grasped) ++grasped;
+    if (r.suture_ready) ++ready;
+    if (r.outcome == "missed_near") ++near;
+    if (r.outcome == "missed_far") ++far;
+    if (r.outcome == "aborted") ++aborted;
+    unsafe += r.unsafe_events;
+    if (r.grasp_error_m) grasp_err.push_back(*r.grasp_error_m);
+    if (r.closed) {
+      path_err.push_back(r.approach_error_W.norm());
+      for (int k = 0; k < 3; ++k)
+        axis[static_cast<std::size_t>(k)].push_back(r.approach_error_W[k]);
+    }
+    if (r.task_time_s) task_time.push_back(*r.task_time_s);
+    if (r.time_from_start_s) from_start.push_back(*r.time_from_start_s);
+    trials.push_back(trial_json(r));
+  }
+  return {{"trials", results.size()},
+          {"tool_loop", tool_loop},
+          {"grasped", grasped},
+          {"suture_ready", ready},
+          {"missed_near", near},
+          {"missed_far", far},
+          {"aborted", aborted},
+          {"grasp_error_mm", stats(grasp_err, 1e3)},
+          {"approach_error_mm",
+           {{"x", stats(axis[0], 1e3)},
+            {"y", stats(axis[1], 1e3)},
+            {"z", stats(axis[2], 1e3)},
+            {"norm", stats(path_err, 1e3)}}},
+          {"path_error_mm", stats(path_err, 1e3)},
+          {"task_time_s", stats(task_time, 1.0)},
+          {"time_from_start_s", stats(from_start, 1.0)},
+          {"unsafe_events", unsafe},
+          {"trial_results", trials}};
+}
+
+nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& options,
+                        const Progress& progress) {
+  const auto n = static_cast<std::size_t>(std::max(options.trials, 0));
+  auto run_mode = [&](bool tool_loop) {
+    std::vector<TrialResult> results(n);
+    std::vector<TrialResult> done;
+    std::mutex mutex;
+    int finished = 0;
+    pipeline::parallel_for(
+        static_cast<std::size_t>(std::max(options.jobs, 1)), n,
+        [&](std::size_t) { return std::make_unique<TrialRunner>(setup); },
+        [&](TrialRunner& runner, std::size_t i) {
+          const int trial = static_cast<int>(i);
+          TrialResult r = runner.run(trial, trial_seed(options.seed, trial), tool_loop);
+          const std::lock_guard<std::mutex> lock(mutex);
+          results[i] = r;
+          done.push_back(r);
+          ++finished;
+          if (progress) progress(tool_loop ? "on" : "off", finished, static_cast<int>(n), done);
+        });
+    return results;
+  };
+  nlohmann::json out = aggregate(run_mode(true), true);
+  out["seed"] = options.seed;
+  if (options.compare_tool_loop_off) out["tool_loop_off"] = aggregate(run_mode(false), false);
+  out["paper"] = {{"trials", 40},
+                  {"grasped", 32},
+                  {"missed_near", 3},
+                  {"missed_far", 5},
+                  {"path_error_mm", {{"mean", 3.2}}},
+                  {"task_time_s", {{"mean", 8.0}}}};
+  return out;
+}
+
+}  // namespace needlepick::evaluation

@@ -1,0 +1,38 @@
+// `needlepick evaluate` (DESIGN B2, issue 6): N trials of the paper's protocol in lock-step
+// simulation, with the tool loop on and (optionally) off, aggregated into the results object
+// (see docs/evaluation.md) that report.h turns into the report.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <vector>
+
+#include "evaluation/lockstep_trial.h"
+
+namespace needlepick::evaluation {
+
+struct EvaluationOptions {
+  int trials = 40;
+  std::uint64_t seed = 1;
+  /// Worker threads; results do not depend on it.
+  int jobs = 1;
+  /// Also run every trial with the tool loop off.
+  bool compare_tool_loop_off = true;
+};
+
+/// Seed of trial i for the evaluation seed (SplitMix64 of seed·N + i: independent streams).
+std::uint64_t trial_seed(std::uint64_t seed, int trial);
+
+/// Aggregate of one mode's trials (the top-level keys of DESIGN B2).
+nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop);
+nlohmann::json trial_json(const TrialResult& r);
+
+/// Progress callback: (mode "on"/"off", trials finished, of, results so far in that mode).
+using Progress = std::function<void(const char*, int, int, const std::vector<TrialResult>&)>;
+
+/// Runs everything; returns the results object (without wall_time_s, which the caller adds).
+nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& options,
+                        const Progress& progress = {});
+
+}  // namespace needlepick::evaluation

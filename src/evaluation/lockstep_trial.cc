@@ -1,0 +1,298 @@
+#include "evaluation/lockstep_trial.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/core.hpp>
+
+#include "calibration/transform_file.h"
+#include "control/joint_controller.h"
+#include "control/task_controller.h"
+#include "firmware_sim/grasp_outcome.h"
+#include "firmware_sim/scene.h"
+#include "firmware_sim/stereo_renderer.h"
+#include "robot_io/sim_robot_io.h"
+#include "vision/perception.h"
+#include "vision/tool_marker_observer.h"
+#include "vision/triangulator.h"
+
+namespace needlepick::evaluation {
+namespace {
+
+/// Control tick (the joint stage's 1 kHz).
+constexpr Duration kTick = std::chrono::milliseconds(1);
+/// The arm is enabled, homed and brought to the task home within this time; the assistant
+/// starts moving the needle only after it. Unit: s.
+constexpr double kBringupS = 3.0;
+/// Perception runs this long before the start command so that tracking is initialised.
+constexpr double kWarmupS = 0.4;
+/// The assistant's transition to the trial's pose begins this long after the start.
+constexpr double kMoveDelayS = 0.2;
+
+}  // namespace
+
+TrialSetup load_trial_setup(const SetupPaths& p) {
+  TrialSetup s;
+  s.kinematics = load_psm_kinematics(p.kinematics);
+  s.firmware_file = p.firmware_sim;
+  s.firmware = firmware_sim::load_firmware_sim_config(p.firmware_sim);
+  s.scene = firmware_sim::load_scene_config(p.scene);
+  s.camera = firmware_sim::load_synthetic_source_config(p.camera);
+  s.true_rig = StereoRig::load(s.camera.camera_calibration);
+  if (s.camera.width_px > 0) {
+    s.true_rig = firmware_sim::rig_for_resolution(*s.true_rig,
+                                                  cv::Size(s.camera.width_px, s.camera.height_px));
+  }
+  s.calibrated_rig = StereoRig::load(p.stereo_calibration, s.true_rig->image_size());
+  s.X_EW_calibrated = load_transform(p.X_EW, "X_EW");
+  s.X_RW_calibrated = load_transform(p.X_RW, "X_RW");
+  s.vision = load_vision_config(p.vision);
+  s.task = control::load_task_config(p.task);
+  return s;
+}
+
+struct TrialRunner::Impl {
+  explicit Impl(const TrialSetup& s)
+      : setup(s),
+        renderer(s.scene, *s.true_rig, s.camera.renderer, 1),
+        perception(*s.calibrated_rig, s.vision),
+        triangulator(*s.calibrated_rig, s.vision.triangulator),
+        tool_observer(perception.rig(), triangulator),
+        model(s.kinematics),
+        needle_model(s.vision.needle) {}
+
+  const TrialSetup& setup;
+  firmware_sim::StereoRenderer renderer;
+  Perception perception;
+  Triangulator triangulator;
+  ToolMarkerObserver tool_observer;
+  PsmModel model;
+  NeedleModel needle_model;
+  cv::Mat left, right;
+  firmware_sim::RenderTruth truth;
+};
+
+TrialRunner::TrialRunner(const TrialSetup& setup) : impl_(std::make_unique<Impl>(setup)) {}
+TrialRunner::~TrialRunner() = default;
+
+TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
+  Impl& m = *impl_;
+  const TrialSetup& setup = m.setup;
+  TrialResult result;
+  result.trial = index;
+  result.seed = seed;
+
+  // The scene: the needle waits at its nominal pose during the bring-up, then the assistant
+  // moves it to one random pose of the workspace box and holds it for the rest of the trial.
+  firmware_sim::SceneConfig scene_config = setup.scene;
+  auto& motion = scene_config.assistant;
+  motion.script = firmware_sim::MotionScript::kWaypoints;
+  motion.waypoints.initial_hold_s = kBringupS + kWarmupS + kMoveDelayS;
+  motion.waypoints.hold_min_s = 1000.0;
+  motion.waypoints.hold_max_s = 1000.0;
+  firmware_sim::Scene scene(scene_config, seed);
+
+  SimRobotIoConfig io_config;
+  io_config.config_file = setup.firmware_file;
+  io_config.seed = seed ^ 0x9e3779b97f4a7c15ULL;
+  const std::unique_ptr<SimRobotIo> io = make_sim_robot_io(io_config);
+  firmware_sim::SimulatedPsm& arm = io->arm();
+
+  control::TaskConfig task_config = setup.task;
+  task_config.tool_loop.enabled = tool_loop;
+  const Pose X_RE = setup.X_RW_calibrated * setup.X_EW_calibrated.inverse();
+  control::TaskController task(m.model, m.needle_model, task_config, X_RE, setup.X_RW_calibrated);
+  control::JointController joints(m.model, task_config.joint_control);
+  m.perception.reset();
+
+  const Duration frame_period = from_seconds(1.0 / setup.camera.frame_rate_hz);
+  const Timestamp t_start = from_seconds(kBringupS + kWarmupS);
+  const Timestamp t_perception = from_seconds(kBringupS);
+  const Timestamp t_end = t_start + from_seconds(setup.trial_timeout_s);
+
+  // Bring-up: enable, home, then move to the task home.
+  (void)io->configure();
+  (void)io->activate();
+  Timestamp now{0};
+  enum class Bringup { kEnable, kHome, kMoveHome, kReady } bringup = Bringup::kEnable;
+  bool command_sent = false;
+
+  Timestamp next_frame = t_perception;
+  std::int64_t frame_index = 0;
+  std::optional<PerceptionOutput> last_perception;
+  ToolMarkerObservation tool_obs;
+  bool started = false;
+  int attempts_seen = 0;
+  bool was_moving = false;
+  std::optional<Timestamp> rest_time;
+  std::optional<Timestamp> done_time;
+
+  for (; now <= t_end; now += kTick) {
+    (void)io->read(now);
+    const RobotState& state = io->state();
+    scene.set_instrument(
+        firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
+    scene.step(now);
+
+    switch (bringup) {
+      case Bringup::kEnable:
+        if (!command_sent) {
+          (void)io->state_command(StateCommand::kEnable);
+          command_sent = true;
+        } else if (state.operating_state.state == OperatingState::kEnabled) {
+          (void)io->state_command(StateCommand::kHome);
+          bringup = Bringup::kHome;
+        }
+        break;
+      case Bringup::kHome:
+        if (state.operating_state.is_homed && !state.operating_state.is_busy) {
+          (void)io->move_jp(task.home_joints());
+          bringup = Bringup::kMoveHome;
+          command_sent = false;
+        }
+        break;
+      case Bringup::kMoveHome:
+        if (!command_sent) {
+          command_sent = true;  // the busy flag rises on the next state
+        } else if (!state.operating_state.is_busy &&
+                   (state.measured_js.position.vector() - task.home_joints().vector()).norm() <
+                       1e-3) {
+          bringup = Bringup::kReady;
+        }
+        break;
+      case Bringup::kReady:
+        break;
+    }
+
+    if (now >= next_frame) {
+      next_frame += frame_period;
+      const firmware_sim::RenderState rs = firmware_sim::render_state(scene);
+      m.renderer.render(rs, frame_index, m.left, m.right, m.truth);
+      StereoFrame frame;
+      frame.left = m.left;
+      frame.right = m.right;
+      frame.capture_stamp = now;
+      frame.seq = static_cast<std::uint64_t>(frame_index);
+      frame.left_index = frame.right_index = frame_index;
+      frame.left_source_stamp = frame.right_source_stamp = now;
+      ++frame_index;
+      Result<PerceptionOutput> out = m.perception.step(frame, now);
+      if (out) last_perception = std::move(out).value();
+      if (state.measured_js.position.all_finite()) {
+        tool_obs = m.tool_observer.observe(m.left, m.right,
+                                           task.predicted_tool_band_E(state.measured_js.position));
+      }
+      ++result.frames;
+
+      if (bringup == Bringup::kReady && !started && now >= t_start) {
+        (void)task.start(now);
+        started = true;
+      }
+      if (started) {
+        control::TaskInput in;
+        in.now = now;
+        in.robot = &state;
+        in.perception = last_perception ? &*last_perception : nullptr;
+        in.tool = &tool_obs;
+        if (const std::optional<control::JointTarget> target = task.step(in)) {
+          joints.set_target(*target);
+        }
+        if (task.telemetry().grasp_attempts != attempts_seen && task.telemetry().plan) {
+          attempts_seen = task.telemetry().grasp_attempts;
+          const Pose X_WN_est = setup.X_RW_calibrated.inverse() * task.telemetry().plan->X_RN;
+          const Pose& X_WN_true = scene.X_WN();
+          result.plan_needle_position_error_m =
+              (X_WN_est.translation() - X_WN_true.translation()).norm();
+          result.plan_needle_normal_error_rad = std::acos(
+              std::clamp(X_WN_est.linear().col(2).dot(X_WN_true.linear().col(2)), -1.0, 1.0));
+          result.plan_needle_x_error_rad = std::acos(
+              std::clamp(X_WN_est.linear().col(0).dot(X_WN_true.linear().col(0)), -1.0, 1.0));
+        }
+      }
+    }
+    if (started) {
+      joints.step(now, state, *io);
+      // Ground truth of "the needle came to rest" (the assistant's transition ended).
+      const bool still = scene.needle_still();
+      if (!still) was_moving = true;
+      if (still && was_moving && !rest_time) rest_time = now;
+    }
+    (void)io->write(now);
+
+    const control::TaskState ts = task.state();
+    if (started && (ts == control::TaskState::kDone || ts == control::TaskState::kAborted ||
+                    ts == control::TaskState::kFault)) {
+      if (ts == control::TaskState::kDone) done_time = now;
+      break;
+    }
+  }
+
+  // Outcome from the simulator's grasp model.
+  result.final_state = std::string(control::task_state_name(task.state()));
+  result.reason = task.events().empty() ? "" : task.events().back().reason;
+  if (!started) result.reason = "bringup_failed";
+  if (!done_time && started && task.state() != control::TaskState::kAborted &&
+      task.state() != control::TaskState::kFault) {
+    result.reason = "trial_timeout";
+  }
+  result.grasp_attempts = task.telemetry().grasp_attempts;
+  for (const control::TaskEvent& e : task.events()) {
+    if (result.events.size() >= 60) break;
+    std::string line = std::to_string(to_seconds(e.stamp - t_start)).substr(0, 6) + " s " +
+                       std::string(control::task_state_name(e.from));
+    if (e.to != e.from) line += "->" + std::string(control::task_state_name(e.to));
+    line += " " + e.reason;
+    if (!e.detail.empty()) line += ": " + e.detail;
+    result.events.push_back(std::move(line));
+  }
+  result.tool_observations = task.telemetry().tool_observations;
+  const firmware_sim::JudgeReport judge = io->judge().report();
+  result.unsafe_events = judge.total();
+  for (int k = 0; k < firmware_sim::kJudgeEventKindCount; ++k) {
+    const auto kind = static_cast<firmware_sim::JudgeEventKind>(k);
+    if (judge.count(kind) > 0) {
+      result.unsafe_by_kind[std::string(firmware_sim::judge_event_kind_name(kind))] =
+          judge.count(kind);
+    }
+  }
+  if (!judge.events.empty()) {
+    const firmware_sim::JudgeEvent& e = judge.events.front();
+    result.first_unsafe_event = std::string(firmware_sim::judge_event_kind_name(e.kind)) + " at " +
+                                std::to_string(to_seconds(e.stamp)) + " s: " + e.detail;
+  }
+  if (done_time) {
+    result.time_from_start_s = to_seconds(*done_time - t_start);
+    if (rest_time) result.task_time_s = to_seconds(*done_time - *rest_time);
+  }
+
+  const std::optional<firmware_sim::GraspReport>& closure = scene.grasp_model().last_closure();
+  const std::optional<control::GraspPlan>& plan = task.telemetry().plan;
+  if (closure && plan) {
+    result.closed = true;
+    // The plan relative to the needle it was made for, applied to the true needle.
+    const Pose X_NT_plan = plan->X_RN.inverse() * plan->X_RT_grasp;
+    const Pose X_WT_ideal = closure->X_WN * X_NT_plan;
+    result.ideal_W = X_WT_ideal.translation();
+    result.reached_W = closure->X_WT.translation();
+    result.approach_error_W = result.reached_W - result.ideal_W;
+    const firmware_sim::PlannedGrasp planned =
+        firmware_sim::PlannedGrasp::from_poses(plan->arc_length_m, plan->X_RT_grasp, plan->X_RN);
+    const firmware_sim::GraspAssessment a =
+        firmware_sim::assess_grasp(*closure, planned, setup.scene.outcome);
+    result.outcome = std::string(firmware_sim::grasp_outcome_slug(a.outcome));
+    result.grasped = a.grasped;
+    result.suture_ready = a.suture_ready;
+    if (a.grasped) {
+      const Vector3 held_W = closure->X_WT * closure->p_T_grasp;
+      const Vector3 planned_W =
+          closure->X_WN * m.needle_model.point_N(task_config.grasp.arc_fraction_from_tip);
+      result.grasp_error_m = (held_W - planned_W).norm();
+      result.arc_error_m = a.arc_error_m;
+      result.plane_error_rad = a.plane_error_rad;
+    } else {
+      result.miss_distance_m = a.miss_distance_m;
+    }
+  }
+  return result;
+}
+
+}  // namespace needlepick::evaluation

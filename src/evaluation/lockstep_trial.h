@@ -1,0 +1,114 @@
+// One trial of the paper's protocol on a simulated clock (issue 6): the simulated dVRK, the
+// scene (the assistant moves the needle to a random pose and holds it), the rendered stereo
+// endoscope, perception, the tool-band observer, the task and the 1 kHz joint stage, all
+// stepped in lock-step — deterministic from the seed and much faster than real time. No
+// threads; the evaluation runs several of these in parallel through pipeline/.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "control/task_config.h"
+#include "core/frames.h"
+#include "firmware_sim/arm_config.h"
+#include "firmware_sim/render_config.h"
+#include "firmware_sim/scene_config.h"
+#include "kinematics/psm_model.h"
+#include "vision/stereo_rig.h"
+#include "vision/vision_config.h"
+
+namespace needlepick::evaluation {
+
+/// Everything a trial needs, loaded once.
+struct TrialSetup {
+  PsmKinematicsConfig kinematics;  // the controller's nominal model
+  firmware_sim::FirmwareSimConfig firmware;
+  std::filesystem::path firmware_file;
+  firmware_sim::SceneConfig scene;
+  firmware_sim::SyntheticSourceConfig camera;  // the true camera and the renderer settings
+  // Always set by load_trial_setup (optional only because StereoRig has no empty state).
+  std::optional<StereoRig> true_rig;
+  std::optional<StereoRig> calibrated_rig;  // from the calibration files (what we believe)
+  Pose X_EW_calibrated = Pose::Identity();
+  Pose X_RW_calibrated = Pose::Identity();
+  VisionConfig vision;
+  control::TaskConfig task;
+  /// Simulated time allowed after the start command. Unit: s. Default 15.
+  double trial_timeout_s = 15.0;
+};
+
+struct SetupPaths {
+  std::filesystem::path kinematics;
+  std::filesystem::path firmware_sim;
+  std::filesystem::path scene;
+  std::filesystem::path camera;  // renderer/source config
+  std::filesystem::path stereo_calibration;
+  std::filesystem::path X_EW;
+  std::filesystem::path X_RW;
+  std::filesystem::path vision;
+  std::filesystem::path task;
+};
+/// Loads and checks every file; throws ConfigError naming the file and field.
+TrialSetup load_trial_setup(const SetupPaths& paths);
+
+struct TrialResult {
+  int trial = 0;
+  std::uint64_t seed = 0;
+  /// "suture_ready", "grasped", "missed_near", "missed_far" or "aborted".
+  std::string outcome = "aborted";
+  std::string reason;  // the task's final event, or why it stopped
+  std::string final_state;
+  bool grasped = false;
+  bool suture_ready = false;
+  /// From the needle at rest (assistant stopped) to DONE; from the start command to DONE.
+  std::optional<double> task_time_s;
+  std::optional<double> time_from_start_s;
+  /// Held point vs planned point on the true needle (grasped only). Unit: m.
+  std::optional<double> grasp_error_m;
+  std::optional<double> miss_distance_m;
+  std::optional<double> arc_error_m;
+  std::optional<double> plane_error_rad;
+  /// At the jaw closure: reached (true tip) vs ideal (the plan applied to the true needle),
+  /// in W. Unit: m.
+  bool closed = false;
+  Vector3 ideal_W = Vector3::Zero();
+  Vector3 reached_W = Vector3::Zero();
+  Vector3 approach_error_W = Vector3::Zero();
+  std::uint64_t unsafe_events = 0;
+  /// The judge's counts by kind, and its first event's description.
+  std::map<std::string, std::uint64_t> unsafe_by_kind;
+  std::string first_unsafe_event;
+  std::uint64_t tool_observations = 0;
+  std::uint64_t frames = 0;
+  int grasp_attempts = 0;
+  /// The task's events ("t_s STATE→STATE reason: detail"), the first 60.
+  std::vector<std::string> events;
+  /// The needle pose the last grasp was planned for vs the truth at that moment, in W:
+  /// origin distance (m), plane-normal angle and x-axis angle (rad).
+  std::optional<double> plan_needle_position_error_m;
+  std::optional<double> plan_needle_normal_error_rad;
+  std::optional<double> plan_needle_x_error_rad;
+};
+
+/// Reused across trials by one worker (the renderer's static background is rendered once).
+class TrialRunner {
+ public:
+  explicit TrialRunner(const TrialSetup& setup);
+  ~TrialRunner();
+  TrialRunner(const TrialRunner&) = delete;
+  TrialRunner& operator=(const TrialRunner&) = delete;
+
+  /// Runs trial `index` with `seed`; `tool_loop` switches the endpoint closed loop.
+  TrialResult run(int index, std::uint64_t seed, bool tool_loop);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace needlepick::evaluation

@@ -1,0 +1,1 @@
+# control unit tests (owner: lead)
