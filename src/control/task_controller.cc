@@ -371,6 +371,9 @@ bool TaskController::needle_moved_since_plan(const TaskInput& in) {
   if (in.perception->capture_stamp == moved_check_stamp_) return moved_frames_ >= kMovedFrames;
   moved_check_stamp_ = in.perception->capture_stamp;
   const Vector3 mid_R = X_RE_ * (in.perception->needle.X_EN * needle_.marker_N(MarkerId::kMiddle));
+  // A tool within this distance of the marker may be covering part of the bands.
+  constexpr double kToolNear_m = 0.015;
+  if ((telemetry_.tip_corrected_R - mid_R).norm() < kToolNear_m) return false;
   const bool away = (mid_R - needle_mid_at_plan_R_).norm() > config_.stationarity.replan_motion_m;
   moved_frames_ = away ? moved_frames_ + 1 : 0;
   return moved_frames_ >= kMovedFrames;
