@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace needlepick::control {
 
@@ -62,42 +63,36 @@ JointTrajectory::JointTrajectory(const JointPositions& from, const JointPosition
                                  const std::array<double, kPsmJointCount>& max_velocity,
                                  const std::array<double, kPsmJointCount>& max_acceleration)
     : from_(from), to_(to), t0_(t0) {
-  double T = 0.0;
+  // One normalised profile s(t) from 0 to 1 shared by all joints (a straight line in joint
+  // space), as fast as the most constrained joint allows: its limits in units of "the whole
+  // move" are v_i/d_i and a_i/d_i.
+  double v_norm = std::numeric_limits<double>::infinity();
+  double a_norm = std::numeric_limits<double>::infinity();
   for (int i = 0; i < kPsmJointCount; ++i) {
     const auto k = static_cast<std::size_t>(i);
-    T = std::max(T, TrapezoidProfile::fastest(std::abs(to[i] - from[i]), max_velocity[k],
-                                              max_acceleration[k])
-                        .duration);
+    const double d = std::abs(to[i] - from[i]);
+    if (d <= 0.0) continue;
+    v_norm = std::min(v_norm, max_velocity[k] / d);
+    a_norm = std::min(a_norm, max_acceleration[k] / d);
   }
-  duration_s_ = T;
-  for (int i = 0; i < kPsmJointCount; ++i) {
-    const auto k = static_cast<std::size_t>(i);
-    profiles_[k] =
-        TrapezoidProfile::with_duration(std::abs(to[i] - from[i]), T, max_acceleration[k]);
+  if (std::isfinite(v_norm) && std::isfinite(a_norm)) {
+    profile_ = TrapezoidProfile::fastest(1.0, v_norm, a_norm);
   }
+  duration_s_ = profile_.duration;
 }
 
 JointPositions JointTrajectory::position(Timestamp t) const {
-  JointPositions q = from_;
   const double tau = to_seconds(t - t0_);
-  for (int i = 0; i < kPsmJointCount; ++i) {
-    double s = 0.0, v = 0.0;
-    profiles_[static_cast<std::size_t>(i)].sample(tau, s, v);
-    q[i] = from_[i] + (to_[i] >= from_[i] ? s : -s);
-  }
-  if (tau >= duration_s_) q = to_;
-  return q;
+  if (tau >= duration_s_) return to_;
+  double s = 0.0, v = 0.0;
+  profile_.sample(tau, s, v);
+  return JointPositions(from_.vector() + s * (to_.vector() - from_.vector()));
 }
 
 JointVelocities JointTrajectory::velocity(Timestamp t) const {
-  JointVelocities qd;
-  const double tau = to_seconds(t - t0_);
-  for (int i = 0; i < kPsmJointCount; ++i) {
-    double s = 0.0, v = 0.0;
-    profiles_[static_cast<std::size_t>(i)].sample(tau, s, v);
-    qd[i] = to_[i] >= from_[i] ? v : -v;
-  }
-  return qd;
+  double s = 0.0, v = 0.0;
+  profile_.sample(to_seconds(t - t0_), s, v);
+  return JointVelocities(v * (to_.vector() - from_.vector()));
 }
 
 LinearTrajectory::LinearTrajectory(const Vector3& from, const Vector3& to, Timestamp t0,

@@ -1,7 +1,7 @@
 // Time-optimal point-to-point trajectories within velocity and acceleration bounds.
-//   * JointTrajectory: every joint follows a trapezoidal (or triangular) velocity profile; the
-//     slowest joint sets the duration and the others are slowed to arrive together, so the
-//     motion is a straight line in joint space, as dVRK's move_jp.
+//   * JointTrajectory: a straight line in joint space (as dVRK's move_jp) along one trapezoidal
+//     (or triangular) velocity profile, the fastest that keeps every joint within its velocity
+//     and acceleration bounds; all joints start and arrive together.
 //   * LinearTrajectory: a straight line in Cartesian space at a bounded speed (the final
 //     approach along the jaw axis and the lift), orientation fixed.
 // Pure functions of time after construction; no allocation.
@@ -50,7 +50,7 @@ class JointTrajectory {
   JointPositions from_, to_;
   Timestamp t0_{0};
   double duration_s_ = 0.0;
-  std::array<TrapezoidProfile, kPsmJointCount> profiles_{};
+  TrapezoidProfile profile_{};
 };
 
 class LinearTrajectory {

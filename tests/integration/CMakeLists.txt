@@ -13,3 +13,10 @@ needlepick_add_test(NAME run_backends_test
   LABELS integration)
 target_include_directories(run_backends_test PRIVATE ${CMAKE_SOURCE_DIR}/tests/unit/robot_io)
 add_dependencies(run_backends_test firmware_sim needlepick)
+
+# Closed-loop lock-step trials of the pick-up task (issue 6).
+needlepick_add_test(NAME closed_loop_task_test
+  SOURCES closed_loop_task_test.cc
+  LIBS needlepick_evaluation
+  LABELS integration)
+add_dependencies(closed_loop_task_test needlepick)

@@ -1,1 +1,4 @@
-# control unit tests (owner: lead)
+# control unit tests (issue 6)
+needlepick_add_test(NAME control_test
+  SOURCES pbvs_trajectory_test.cc task_test.cc
+  LIBS needlepick_control LABELS unit)

@@ -1,0 +1,84 @@
+// Closed-loop lock-step trials (issue 6): the whole chain — rendered stereo images, tracking,
+// triangulation, the task, the 1 kHz joint stage and the simulated dVRK with its kinematic
+// error, using the calibration from `calibrate simulate` — grasps the needle, suture-ready,
+// without a single unsafe event; the same seed gives the same result; the evaluation's JSON has
+// the contract's fields.
+#include <catch2/catch.hpp>
+#include <filesystem>
+
+#include "evaluation/evaluation.h"
+#include "evaluation/lockstep_trial.h"
+
+using namespace needlepick;
+using namespace needlepick::evaluation;
+
+namespace {
+
+const TrialSetup& setup() {
+  static const TrialSetup s = [] {
+    const std::filesystem::path c = NEEDLEPICK_CONFIG_DIR;
+    SetupPaths p;
+    p.kinematics = c / "robot" / "psm_lnd400006.json";
+    p.firmware_sim = c / "firmware_sim.json";
+    p.scene = c / "sim" / "scene.json";
+    p.camera = c / "sim" / "renderer.json";
+    p.stereo_calibration = c / "calibration" / "stereo.yaml";
+    p.X_EW = c / "calibration" / "X_EW.yaml";
+    p.X_RW = c / "calibration" / "X_RW.yaml";
+    p.vision = c / "vision" / "vision.json";
+    p.task = c / "task.json";
+    return load_trial_setup(p);
+  }();
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("closed loop: trials grasp the needle suture-ready, safely", "[integration][task]") {
+  TrialRunner runner(setup());
+  for (int i = 0; i < 3; ++i) {
+    const TrialResult r = runner.run(i, trial_seed(11, i), true);
+    INFO("trial " << i << ": " << r.outcome << " (" << r.reason << ")");
+    CHECK(r.final_state == "DONE");
+    CHECK(r.grasped);
+    CHECK(r.suture_ready);
+    CHECK(r.unsafe_events == 0);
+    REQUIRE(r.grasp_error_m.has_value());
+    CHECK(*r.grasp_error_m < 0.002);
+    CHECK(r.approach_error_W.norm() < 0.003);
+    CHECK(r.tool_observations > 0);
+    REQUIRE(r.task_time_s.has_value());
+    CHECK(*r.task_time_s > 0.0);
+  }
+}
+
+TEST_CASE("closed loop: the tool loop off still grasps; same seed, same result",
+          "[integration][task]") {
+  TrialRunner runner(setup());
+  const TrialResult off = runner.run(0, trial_seed(11, 0), false);
+  CHECK(off.grasped);
+  CHECK(off.unsafe_events == 0);
+  CHECK(off.tool_observations == 0);
+  const TrialResult a = runner.run(1, trial_seed(5, 1), true);
+  const TrialResult b = runner.run(1, trial_seed(5, 1), true);
+  CHECK(a.outcome == b.outcome);
+  CHECK(a.approach_error_W.isApprox(b.approach_error_W, 1e-12));
+  CHECK(a.task_time_s == b.task_time_s);
+}
+
+TEST_CASE("evaluation: contract fields and jobs-independent results", "[integration][task]") {
+  EvaluationOptions o;
+  o.trials = 2;
+  o.seed = 3;
+  o.compare_tool_loop_off = false;
+  o.jobs = 1;
+  const nlohmann::json one = evaluate(setup(), o);
+  o.jobs = 2;
+  const nlohmann::json two = evaluate(setup(), o);
+  for (const char* key : {"trials", "grasped", "suture_ready", "missed_near", "missed_far",
+                          "grasp_error_mm", "approach_error_mm", "path_error_mm", "task_time_s"}) {
+    CHECK(one.contains(key));
+  }
+  CHECK(one["approach_error_mm"]["z"].contains("median"));
+  CHECK(one["trial_results"] == two["trial_results"]);
+}

@@ -1,0 +1,59 @@
+// Shared fixtures of the control tests: the nominal PSM model, a recording RobotIo and a robot
+// state that is ready for motion.
+#pragma once
+
+#include <vector>
+
+#include "kinematics/psm_model.h"
+#include "robot_io/robot_io.h"
+
+namespace needlepick::control::testing {
+
+inline const PsmModel& psm_model() {
+  static const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  return model;
+}
+
+/// Records what the joint stage writes.
+class RecordingRobotIo final : public RobotIo {
+ public:
+  Status configure() override { return Status::ok(); }
+  Status activate() override { return Status::ok(); }
+  Status deactivate() override { return Status::ok(); }
+  Status read(Timestamp) override { return Status::ok(); }
+  Status write(Timestamp) override { return Status::ok(); }
+  const RobotState& state() const override { return state_; }
+  RobotIoCounters counters() const override { return {}; }
+  Status state_command(StateCommand) override { return Status::ok(); }
+  Status servo_jp(const JointPositions& goal) override {
+    servo.push_back(goal);
+    return Status::ok();
+  }
+  Status jaw_servo_jp(double goal_rad) override {
+    jaw.push_back(goal_rad);
+    return Status::ok();
+  }
+  Status move_jp(const JointPositions&) override { return Status::ok(); }
+  Status hold() override { return Status::ok(); }
+  std::string_view backend() const override { return "recording"; }
+
+  RobotState state_;
+  std::vector<JointPositions> servo;
+  std::vector<double> jaw;
+};
+
+/// An enabled, homed, fresh robot at joints q.
+inline RobotState ready_state(const JointPositions& q, Timestamp now) {
+  RobotState s;
+  s.operating_state.state = OperatingState::kEnabled;
+  s.operating_state.is_homed = true;
+  s.measured_js.position = q;
+  s.setpoint_js.position = q;
+  s.jaw_measured_js.position_rad = 0.0;
+  s.jaw_setpoint_js.position_rad = 0.0;
+  s.last_update = now;
+  s.stale = false;
+  return s;
+}
+
+}  // namespace needlepick::control::testing

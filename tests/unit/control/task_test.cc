@@ -1,0 +1,347 @@
+// Joint stage, grasp planner, task state machine and task config (issue 6).
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+
+#include "control/grasp_planner.h"
+#include "control/joint_controller.h"
+#include "control/task_config.h"
+#include "control/task_controller.h"
+#include "control_test_support.h"
+#include "core/config.h"
+
+using namespace needlepick;
+using namespace needlepick::control;
+using namespace needlepick::control::testing;
+
+namespace {
+
+const JointPositions kStart{0.0, 0.0, 0.12, 0.0, 0.0, 0.0};
+
+/// Workspace and camera as in config/sim/scene.json (RCM above the boards, camera looking at
+/// the workspace centre from above one corner).
+Pose scene_X_RW() {
+  Pose X = Pose::Identity();
+  X.linear() = Eigen::AngleAxisd(30.0 * M_PI / 180.0, Vector3::UnitZ()).toRotationMatrix();
+  X.translation() = Vector3(-0.0233, -0.0633, -0.185);
+  return X;
+}
+Pose scene_X_WE() {
+  const Vector3 eye(0.0992, 0.0992, 0.0744), at(0.05, 0.05, 0.035);
+  const Vector3 z = (at - eye).normalized();
+  const Vector3 x = z.cross(Vector3::UnitZ()).normalized();  // image x to the right
+  const Vector3 y = z.cross(x);
+  Pose X = Pose::Identity();
+  X.linear().col(0) = x;
+  X.linear().col(1) = y;
+  X.linear().col(2) = z;
+  X.translation() = eye;
+  return X;
+}
+/// A needle at p_W facing the camera (z_N towards it), arc bowing up.
+Pose needle_X_WN(const Vector3& p_W) {
+  const Vector3 z = (scene_X_WE().translation() - p_W).normalized();
+  const Vector3 x = (Vector3::UnitZ() - Vector3::UnitZ().dot(z) * z).normalized();
+  Pose X = Pose::Identity();
+  X.linear().col(0) = x;
+  X.linear().col(1) = z.cross(x);
+  X.linear().col(2) = z;
+  X.translation() = p_W;
+  return X;
+}
+
+PerceptionOutput tracked_needle(const Pose& X_EN, Timestamp stamp) {
+  PerceptionOutput p;
+  p.capture_stamp = stamp;
+  p.output_stamp = stamp;
+  p.needle.state = NeedleTrackState::kTracked;
+  p.needle.X_EN = X_EN;
+  p.needle.stamp = stamp;
+  return p;
+}
+
+}  // namespace
+
+TEST_CASE("joint stage: idle when the robot is not ready, holds without a usable target",
+          "[control][joint]") {
+  JointController jc(psm_model(), JointControlConfig{});
+  RecordingRobotIo io;
+  Timestamp t{0};
+  RobotState s = ready_state(kStart, t);
+  s.stale = true;
+  CHECK(jc.step(t, s, io).mode == JointControlMode::kIdle);
+  CHECK(io.servo.empty());
+  s = ready_state(kStart, t);
+  s.operating_state.state = OperatingState::kFault;
+  CHECK(jc.step(t, s, io).mode == JointControlMode::kIdle);
+  CHECK(io.servo.empty());
+
+  s = ready_state(kStart, t);
+  JointControlTick tick = jc.step(t, s, io);
+  CHECK(tick.mode == JointControlMode::kHolding);
+  CHECK(tick.reason == "no_target");
+  REQUIRE(io.servo.size() == 1);
+  CHECK(io.servo.back() == kStart);  // holding repeats the measured setpoint
+
+  // NaN target: rejected, holds.
+  JointTarget bad;
+  bad.q = kStart;
+  bad.q[1] = std::numeric_limits<double>::quiet_NaN();
+  bad.stamp = t;
+  bad.reach_by = t;
+  bad.seq = 1;
+  jc.set_target(bad);
+  t += std::chrono::milliseconds(1);
+  tick = jc.step(t, s, io);
+  CHECK(tick.reason == "non_finite_target");
+  CHECK(io.servo.back().all_finite());
+  CHECK(io.servo.back() == kStart);
+
+  // Stale target: holds.
+  JointTarget old;
+  old.q = JointPositions{0.1, 0.0, 0.12, 0.0, 0.0, 0.0};
+  old.stamp = t - from_seconds(1.0);
+  old.reach_by = old.stamp;
+  old.seq = 2;
+  jc.set_target(old);
+  t += std::chrono::milliseconds(1);
+  tick = jc.step(t, s, io);
+  CHECK(tick.reason == "stale_target");
+  CHECK(io.servo.back() == kStart);
+}
+
+TEST_CASE("joint stage: interpolates to a fresh target within the velocity limits",
+          "[control][joint]") {
+  JointControlConfig c;
+  JointController jc(psm_model(), c);
+  RecordingRobotIo io;
+  Timestamp t{0};
+  const RobotState s = ready_state(kStart, t);
+  jc.step(t, s, io);
+  JointTarget target;
+  target.q = JointPositions{0.3, -0.2, 0.15, 0.5, 0.2, -0.2};
+  target.stamp = t;
+  target.reach_by = t + from_seconds(0.04);
+  target.seq = 1;
+  jc.set_target(target);
+  JointPositions previous = io.servo.back();
+  bool limited = false;
+  for (int k = 0; k < 1000; ++k) {
+    t += std::chrono::milliseconds(1);
+    target.stamp = t;  // the task keeps it fresh
+    jc.set_target(target);
+    const JointControlTick tick = jc.step(t, s, io);
+    REQUIRE(tick.mode == JointControlMode::kTracking);
+    limited = limited || tick.rate_limited;
+    for (int i = 0; i < kPsmJointCount; ++i) {
+      REQUIRE(std::abs(io.servo.back()[i] - previous[i]) <=
+              c.max_velocity[static_cast<std::size_t>(i)] * 0.001 + 1e-12);
+    }
+    previous = io.servo.back();
+  }
+  CHECK(limited);  // 0.3 rad in 40 ms is faster than 1.5 rad/s
+  CHECK((io.servo.back().vector() - target.q.vector()).norm() < 1e-9);
+  // A target outside the joint limits is clamped, never passed on.
+  JointTarget far = target;
+  far.q[0] = 3.0;
+  far.seq = 2;
+  far.stamp = t;
+  far.reach_by = t;
+  jc.set_target(far);
+  for (int k = 0; k < 3000; ++k) {
+    t += std::chrono::milliseconds(1);
+    far.stamp = t;
+    jc.set_target(far);
+    jc.step(t, s, io);
+  }
+  CHECK(psm_model().check_limits(io.servo.back()).is_ok());
+  CHECK(jc.stats().limit_clamps > 0);
+}
+
+TEST_CASE("grasp planner: jaw axis through the needle plane, 2/3 from the tip, reachable",
+          "[control][grasp]") {
+  const NeedleModel needle;
+  GraspConfig c;
+  const GraspPlanner planner(psm_model(), needle, c);
+  const Pose X_RW = scene_X_RW();
+  for (const Vector3& p_W :
+       {Vector3(0.05, 0.05, 0.035), Vector3(0.04, 0.06, 0.03), Vector3(0.06, 0.04, 0.045)}) {
+    const Pose X_RN = X_RW * needle_X_WN(p_W);
+    const Result<GraspPlan> plan = planner.plan(X_RN, kStart);
+    REQUIRE(plan.is_ok());
+    const GraspPlan& g = *plan;
+    // FK of the planned joints is the planned pose.
+    const Pose fk = psm_model().forward_tool_tip(g.q_grasp);
+    CHECK((fk.translation() - g.X_RT_grasp.translation()).norm() < 1e-6);
+    CHECK(rotation_angle_between(fk.linear(), g.X_RT_grasp.linear()) < 1e-6);
+    const Pose fk_pre = psm_model().forward_tool_tip(g.q_pre);
+    CHECK((fk_pre.translation() - g.X_RT_pre.translation()).norm() < 1e-6);
+    // Pre-grasp backed off along the jaw axis.
+    CHECK(
+        (g.X_RT_grasp.translation() - g.X_RT_pre.translation()).dot(g.X_RT_grasp.linear().col(2)) ==
+        Approx(c.pre_grasp_distance_m));
+    // The wire at the grasp point sits jaw_depth inside the jaws, on their centre line.
+    const Vector3 wire_T = g.X_RT_grasp.inverse() * g.p_R_grasp_point;
+    CHECK(wire_T.x() == Approx(0.0).margin(1e-9));
+    CHECK(wire_T.y() == Approx(0.0).margin(1e-9));
+    CHECK(wire_T.z() == Approx(-c.jaw_depth_m));
+    CHECK(g.arc_length_m == Approx(2.0 / 3.0 * needle.config().arc_length_m));
+    // Jaw axis perpendicular to the needle plane (within the reachability search).
+    const double angle =
+        std::acos(std::clamp(-g.X_RT_grasp.linear().col(2).dot(X_RN.linear().col(2)), -1.0, 1.0));
+    CHECK(angle <= std::hypot(g.tilt_rad, g.twist_rad) + 1e-9);
+    CHECK(std::abs(g.tilt_rad) <= c.max_tilt_rad);
+    // The wire tangent crosses the jaws square (x_T along it) unless tilted/twisted.
+    if (g.twist_rad == 0.0) {
+      const Vector3 t_R = X_RN.linear() * needle.tangent_N(c.arc_fraction_from_tip);
+      CHECK(std::abs(g.X_RT_grasp.linear().col(0).dot(t_R)) == Approx(1.0).epsilon(1e-9));
+    }
+  }
+  // Out of reach: refused with a reason, never a partial plan.
+  const Pose far = X_RW * needle_X_WN(Vector3(0.05, 0.05, -0.5));
+  const Result<GraspPlan> none = planner.plan(far, kStart);
+  CHECK_FALSE(none.is_ok());
+  CHECK_FALSE(none.status().message().empty());
+  Pose nan = X_RW;
+  nan.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  CHECK(planner.plan(nan, kStart).status().code() == StatusCode::kInvalidArgument);
+}
+
+TEST_CASE("task: transitions, abort from every state holds at the measured position",
+          "[control][task]") {
+  const NeedleModel needle;
+  const TaskConfig config = load_task_config(default_task_config_path());
+  const Pose X_RW = scene_X_RW();
+  const Pose X_RE = X_RW * scene_X_WE();
+  TaskController task(psm_model(), needle, config, X_RE, X_RW);
+  CHECK(task.state() == TaskState::kIdle);
+  Timestamp t = from_seconds(1.0);
+  const RobotState robot = ready_state(task.home_joints(), t);
+  TaskInput in;
+  in.now = t;
+  in.robot = &robot;
+  CHECK_FALSE(task.step(in).has_value());  // IDLE commands nothing
+  CHECK_FALSE(task.reset(t).is_ok() == false);
+
+  REQUIRE(task.start(t).is_ok());
+  CHECK(task.state() == TaskState::kFollowing);
+  CHECK_FALSE(task.start(t).is_ok());  // already running
+
+  SECTION("lost needle → hold (no target), reported once") {
+    for (int k = 0; k < 5; ++k) {
+      t += from_seconds(0.04);
+      in.now = t;
+      CHECK_FALSE(task.step(in).has_value());
+    }
+    int lost = 0;
+    for (const TaskEvent& e : task.events()) lost += e.reason == "needle_lost" ? 1 : 0;
+    CHECK(lost == 1);
+    CHECK(task.state() == TaskState::kFollowing);
+  }
+  SECTION("stale needle → hold") {
+    const Pose X_EN = X_RE.inverse() * X_RW * needle_X_WN(Vector3(0.05, 0.05, 0.035));
+    const PerceptionOutput old = tracked_needle(X_EN, t - from_seconds(1.0));
+    in.perception = &old;
+    t += from_seconds(0.04);
+    in.now = t;
+    CHECK_FALSE(task.step(in).has_value());
+  }
+  SECTION("fresh needle → follow it; still → approach; abort holds at measured") {
+    const Pose X_EN = X_RE.inverse() * X_RW * needle_X_WN(Vector3(0.05, 0.05, 0.035));
+    PerceptionOutput p;
+    std::optional<JointTarget> last;
+    for (int k = 0; k < 40 && task.state() == TaskState::kFollowing; ++k) {
+      t += from_seconds(0.04);
+      p = tracked_needle(X_EN, t);
+      in.perception = &p;
+      in.now = t;
+      // Pretend the arm tracks the target perfectly.
+      RobotState r = ready_state(last ? last->q : task.home_joints(), t);
+      in.robot = &r;
+      last = task.step(in);
+      REQUIRE(last.has_value());
+      REQUIRE(last->q.all_finite());
+      CHECK(psm_model().check_limits(last->q).is_ok());
+    }
+    CHECK(task.state() == TaskState::kApproaching);
+    REQUIRE(task.telemetry().plan.has_value());
+    // Abort: one hold target at the measured joints, then nothing.
+    const JointPositions measured{0.01, 0.02, 0.13, 0.0, 0.1, 0.0};
+    RobotState r = ready_state(measured, t);
+    in.robot = &r;
+    REQUIRE(task.abort(t).is_ok());
+    CHECK(task.state() == TaskState::kAborted);
+    t += from_seconds(0.04);
+    in.now = t;
+    const std::optional<JointTarget> hold = task.step(in);
+    REQUIRE(hold.has_value());
+    CHECK(hold->q == measured);
+    CHECK(hold->reach_by == hold->stamp);
+    t += from_seconds(0.04);
+    in.now = t;
+    CHECK_FALSE(task.step(in).has_value());
+    CHECK(task.reset(t).is_ok());
+    CHECK(task.state() == TaskState::kIdle);
+  }
+  SECTION("robot fault → FAULT, nothing commanded; abort refused") {
+    RobotState r = ready_state(task.home_joints(), t);
+    r.operating_state.state = OperatingState::kFault;
+    in.robot = &r;
+    t += from_seconds(0.04);
+    in.now = t;
+    CHECK_FALSE(task.step(in).has_value());
+    CHECK(task.state() == TaskState::kFault);
+    CHECK_FALSE(task.abort(t).is_ok());
+    CHECK(task.reset(t).is_ok());
+  }
+  SECTION("stale robot → hold") {
+    RobotState r = ready_state(task.home_joints(), t);
+    r.stale = true;
+    in.robot = &r;
+    t += from_seconds(0.04);
+    in.now = t;
+    CHECK_FALSE(task.step(in).has_value());
+    CHECK(task.events().back().reason == "robot_stale");
+  }
+  SECTION("abort from FOLLOWING") {
+    REQUIRE(task.abort(t).is_ok());
+    CHECK(task.state() == TaskState::kAborted);
+    CHECK(task.start(t).is_ok());  // a new start after an abort
+  }
+}
+
+TEST_CASE("task config: defaults load; a bad field is named", "[control][config]") {
+  const TaskConfig c = load_task_config(default_task_config_path());
+  CHECK(c.follow.offset_W_z_m == Approx(0.025));
+  CHECK(c.grasp.arc_fraction_from_tip == Approx(2.0 / 3.0));
+  const auto dir = std::filesystem::temp_directory_path() / "needlepick_task_config_test";
+  std::filesystem::create_directories(dir);
+  const auto write = [&](const std::string& text) {
+    const auto p = dir / "task.json";
+    std::ofstream(p) << text;
+    return p;
+  };
+  const std::string head = R"({"$schema": "schemas/task.schema.json", "version": 1, )";
+  try {
+    load_task_config(write(head + R"("pbvs": {"max_speed_m_s": -1}})"));
+    FAIL("accepted a negative speed");
+  } catch (const ConfigError& e) {
+    CHECK(std::string(e.what()).find("max_speed_m_s") != std::string::npos);
+  }
+  try {
+    load_task_config(write(head + R"("grasp": {"arc_fraction": 0.5}})"));
+    FAIL("accepted an unknown field");
+  } catch (const ConfigError& e) {
+    CHECK(std::string(e.what()).find("arc_fraction") != std::string::npos);
+  }
+  try {
+    load_task_config(write(head + R"("motion": {"max_velocity": [1, 2, 3]}})"));
+    FAIL("accepted three velocities");
+  } catch (const ConfigError& e) {
+    CHECK(std::string(e.what()).find("max_velocity") != std::string::npos);
+  }
+  CHECK_THROWS_AS(load_task_config(dir / "missing.json"), ConfigError);
+  std::filesystem::remove_all(dir);
+}
