@@ -40,6 +40,8 @@ add_subdirectory(src/robot_io)
 add_subdirectory(firmware_sim)
 add_subdirectory(src/control)
 add_subdirectory(src/evaluation)
+add_subdirectory(src/pipeline)
+add_subdirectory(src/server)
 add_subdirectory(src/app)
 
 if(NEEDLEPICK_BUILD_TESTS)

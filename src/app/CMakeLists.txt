@@ -11,11 +11,12 @@ add_library(needlepick_app_lib
   run_command.cc
   system_config.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io
-  needlepick_firmware_renderer needlepick_evaluation ${OpenCV_LIBS})
+  needlepick_firmware_renderer needlepick_evaluation needlepick_server ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_app_lib SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(needlepick_app_lib PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
+  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}"
+  NEEDLEPICK_WEB_DIR="${CMAKE_SOURCE_DIR}/web")
 needlepick_target(needlepick_app_lib)
 
 add_executable(needlepick main.cc)

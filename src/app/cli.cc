@@ -185,7 +185,9 @@ int dispatch(const std::vector<Subcommand>& commands, const std::vector<std::str
   }
   try {
     const std::vector<std::string> rest(args.begin() + static_cast<long>(match_words), args.end());
-    print_json(match->handler(rest));
+    const nlohmann::json out = match->handler(rest);
+    // A long-running command (run) prints its line itself once serving and returns discarded.
+    if (!out.is_discarded()) print_json(out);
     return 0;
   } catch (const CliError& e) {
     return print_error(e.code(), e.what(), e.exit_code());

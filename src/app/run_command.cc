@@ -1,87 +1,197 @@
 #include "app/run_command.h"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
 #include <cstdlib>
 #include <iostream>
+#include <random>
+#include <sstream>
+#include <thread>
 
-#include "app/robot_bringup.h"
 #include "app/system_config.h"
 #include "calibration/transform_file.h"
+#include "control/task_config.h"
+#include "firmware_sim/render_config.h"
+#include "firmware_sim/scene_config.h"
 #include "kinematics/psm_model.h"
+#include "pipeline/realtime_runner.h"
 #include "robot_io/robot_io_factory.h"
+#include "robot_io/sim_robot_io.h"
+#include "server/server.h"
 #include "vision/stereo_rig.h"
+#include "vision/vision_config.h"
 
 namespace needlepick::app {
 namespace {
 
+std::string random_token() {
+  std::random_device rd;
+  std::ostringstream s;
+  for (int i = 0; i < 4; ++i) {
+    s << std::hex;
+    s.width(8);
+    s.fill('0');
+    s << rd();
+  }
+  return s.str();
+}
+
+/// Writes the token to a file only the user can read; returns its path.
+std::filesystem::path write_token_file(const std::string& token, std::uint16_t port) {
+  const char* runtime = std::getenv("XDG_RUNTIME_DIR");
+  const std::filesystem::path dir = runtime != nullptr && *runtime != '\0'
+                                        ? std::filesystem::path(runtime)
+                                        : std::filesystem::temp_directory_path();
+  const std::filesystem::path path =
+      dir / ("needlepick-token-" + std::to_string(getuid()) + "-" + std::to_string(port));
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0600);
+  if (fd < 0) throw CliError("io", "cannot write the token file " + path.string(), 1);
+  (void)::fchmod(fd, 0600);
+  const std::string line = token + "\n";
+  const ssize_t n = ::write(fd, line.data(), line.size());
+  ::close(fd);
+  if (n != static_cast<ssize_t>(line.size())) {
+    throw CliError("io", "cannot write the token file " + path.string(), 1);
+  }
+  return path;
+}
+
 nlohmann::json run(const std::vector<std::string>& raw) {
-  const Arguments args(raw, {"config", "listen", "token"});
+  const Arguments args(raw, {"config", "listen", "token", "task", "vision"});
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
   const std::string listen = args.optional("listen").value_or(cfg.listen);
-  if (listen.find(':') == std::string::npos) {
+  const std::size_t colon = listen.rfind(':');
+  if (colon == std::string::npos || colon == 0) {
     throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
   }
-  const PsmModel model(load_psm_kinematics(cfg.kinematics_file));
+  server::ServerConfig server_config;
+  server_config.host = listen.substr(0, colon);
+  try {
+    std::size_t used = 0;
+    const int port = std::stoi(listen.substr(colon + 1), &used);
+    if (used != listen.size() - colon - 1 || port < 0 || port > 65535) throw std::out_of_range("");
+    server_config.port = static_cast<std::uint16_t>(port);
+  } catch (const std::exception&) {
+    throw usage_error("--listen port must be 0..65535, got '" + listen.substr(colon + 1) + "'");
+  }
+
+  PsmModel model(load_psm_kinematics(cfg.kinematics_file));
   // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
   // start-up naming the file and field (ConfigError).
-  const StereoRig rig =
+  StereoRig rig =
       StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
   const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
   const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
+  const Pose X_RE = X_RW * X_EW.inverse();
+  VisionConfig vision =
+      load_vision_config(args.optional("vision").value_or(default_vision_config_path().string()));
+  control::TaskConfig task = control::load_task_config(
+      args.optional("task").value_or(control::default_task_config_path().string()));
 
-  std::cerr << "needlepick: the real-time pipeline and server are not built yet; running the "
-               "kinematics demo instead\n";
-  // Demo: the dVRK's usual start pose, its FK, and the closed-form IK round trip.
-  const JointPositions home{0.0, 0.0, 0.12, 0.0, 0.0, 0.0};
-  const Pose X_RK = model.forward(home);
-  const Result<IkSolution> ik = model.inverse(X_RK, JointPositions{0.1, -0.1, 0.1, 0.2, 0.1, -0.1});
-  nlohmann::json demo = {{"joints", home.to_array()},
-                         {"measured_cp", to_row_major(X_RK)},
-                         {"tool_tip", to_row_major(model.forward_tool_tip(home))}};
-  if (ik) {
-    demo["ik"] = {{"joints", ik->joints.to_array()},
-                  {"position_error_m", ik->position_error_m},
-                  {"rotation_error_rad", ik->rotation_error_rad},
-                  {"method", ik_method_name(ik->method)}};
-  } else {
-    demo["ik"] = {{"error", ik.status().message()}};
-  }
-  // Bring the configured robot up (sim or dvrk backend, chosen by config only).
   std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
-  std::cerr << "needlepick: bringing up the " << robot->backend() << " robot\n";
-  const BringupReport bringup = bring_up(
-      *robot, std::chrono::duration_cast<std::chrono::milliseconds>(cfg.robot_io.bringup_timeout));
-  if (!bringup.status) {
-    throw CliError(std::string(status_slug(bringup.status.code())),
-                   "robot bring-up failed: " + bringup.status.message(), 1);
+  // The camera: the simulated endoscope renders the simulated scene. With the sim backend the
+  // instrument in view follows the arm's true joints; with a real arm it follows the measured
+  // ones (hardware in the loop with a simulated camera).
+  pipeline::SimWorld world;
+  const firmware_sim::SyntheticSourceConfig camera =
+      firmware_sim::load_synthetic_source_config(firmware_sim::default_renderer_config_path());
+  world.scene_config = firmware_sim::load_scene_config(firmware_sim::default_scene_config_path());
+  world.seed = cfg.robot_io.sim.seed;
+  world.true_rig = StereoRig::load(camera.camera_calibration);
+  world.true_rig = firmware_sim::rig_for_resolution(
+      *world.true_rig, cv::Size(cfg.image_width_px, cfg.image_height_px));
+  world.renderer = camera.renderer;
+  world.frame_rate_hz = camera.frame_rate_hz;
+  if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) world.arm = &sim->arm();
+
+  pipeline::PipelineConfig pc;
+  pc.auto_enable = true;
+  pc.control_realtime.fifo_priority = cfg.control_fifo_priority;
+  pc.control_realtime.cpu = cfg.control_cpu;
+  pc.lock_memory = cfg.lock_memory;
+  const std::string backend(robot->backend());
+  pipeline::RealtimeRunner runner(pc, std::move(robot), std::move(model), std::move(rig),
+                                  std::move(vision), std::move(task), X_RE, X_RW, nullptr,
+                                  std::move(world));
+
+  // Token: --token, $NEEDLEPICK_TOKEN, or a random one.
+  std::string token = args.optional("token").value_or("");
+  if (token.empty()) {
+    const char* env = std::getenv("NEEDLEPICK_TOKEN");
+    if (env != nullptr) token = env;
   }
-  return {{"mode", "kinematics_demo"},
-          {"calibration",
-           {{"stereo", cfg.stereo_file.string()},
-            {"baseline_m", rig.baseline_m()},
-            {"X_EW", to_row_major(X_EW)},
-            {"X_RW", to_row_major(X_RW)}}},
-          {"robot_io",
-           {{"backend", robot->backend()},
-            {"enabled_after_s", bringup.enabled_after_s},
-            {"homed_after_s", bringup.homed_after_s},
-            {"state", bringup.state}}},
-          {"config", config_path.string()},
-          {"robot", model.config().name},
-          {"listen", listen},
-          {"message",
-           "the real-time pipeline and the HTTP/WebSocket server arrive with the pipeline issue; "
-           "this build validates the configuration, brings the robot up (enable, home) and "
-           "shows the kinematics"},
-          {"demo", demo}};
+  const bool generated = token.empty();
+  if (generated) token = random_token();
+  if (token.size() < 8) throw usage_error("--token must have at least 8 characters");
+  server_config.token = token;
+  server_config.web_root = std::filesystem::path(NEEDLEPICK_WEB_DIR);
+  server::Server server(server_config, runner);
+  if (Status s = server.listen(); !s)
+    throw CliError(std::string(status_slug(s.code())), s.message(), 1);
+
+  std::vector<std::string> warnings = runner.start();
+  // Bring-up: the control thread enables and homes the arm; wait for it before serving.
+  const auto deadline = std::chrono::steady_clock::now() + cfg.robot_io.bringup_timeout;
+  bool fresh = false;
+  while (std::chrono::steady_clock::now() < deadline) {
+    const pipeline::RobotSnapshot& r = runner.robot();
+    fresh = fresh || !r.stale;
+    if (!r.stale && r.state == OperatingState::kEnabled && r.is_homed && !r.is_busy) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  const pipeline::RobotSnapshot& r = runner.robot();
+  if (r.stale || r.state != OperatingState::kEnabled || !r.is_homed) {
+    runner.stop();
+    const double timeout_s = std::chrono::duration<double>(cfg.robot_io.bringup_timeout).count();
+    if (!fresh) {
+      throw CliError("unavailable",
+                     "robot bring-up failed: no state from the " + backend + " robot within " +
+                         std::to_string(timeout_s) + " s",
+                     1);
+    }
+    throw CliError("unavailable",
+                   "robot bring-up failed: the " + backend + " arm is " +
+                       std::string(operating_state_name(r.state)) +
+                       (r.is_homed ? "" : ", not homed") + " after " + std::to_string(timeout_s) +
+                       " s (" + std::string(r.sub_state.data()) + ")",
+                   1);
+  }
+  const std::filesystem::path token_file = write_token_file(token, server.port());
+  const std::string url_host = server_config.host == "0.0.0.0" ? "127.0.0.1" : server_config.host;
+  const std::string base = "http://" + url_host + ":" + std::to_string(server.port());
+  nlohmann::json line = {{"url", base + "/#token=" + token},
+                         {"listen", server_config.host + ":" + std::to_string(server.port())},
+                         {"ws", "ws://" + url_host + ":" + std::to_string(server.port()) + "/ws"},
+                         {"token_file", token_file.string()},
+                         {"token_source", generated ? "generated" : "given"},
+                         {"backend", backend},
+                         {"config", config_path.string()},
+                         {"warnings", warnings}};
+  std::cout << line.dump() << std::endl;
+  std::cerr << "needlepick: serving " << base << " (" << backend << " robot); Ctrl-C to stop\n";
+  server.run(true);
+  std::cerr << "needlepick: stopping: holding the robot\n";
+  runner.stop();
+  std::error_code ec;
+  std::filesystem::remove(token_file, ec);
+  return nlohmann::json(nlohmann::json::value_t::discarded);
 }
 
 }  // namespace
 
 std::vector<Subcommand> run_commands() {
-  return {{"run", "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN]",
-           "Start the controller (simulated robot by default).", run}};
+  return {{"run",
+           "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN] [--task FILE] "
+           "[--vision FILE]",
+           "Start the controller (simulated robot by default): the real-time pipeline and the "
+           "HTTP/WebSocket API with the status page. Prints one JSON line with the URL (token in "
+           "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0.",
+           run}};
 }
 
 }  // namespace needlepick::app

@@ -48,6 +48,12 @@ SystemConfig load_system_config(const std::filesystem::path& path) {
   ConfigReader server = root.optional_object("server");
   cfg.listen = server.string("listen", "127.0.0.1:8080");
   server.finish();
+  ConfigReader pipeline = root.optional_object("pipeline");
+  cfg.control_fifo_priority =
+      pipeline.integer("control_fifo_priority", cfg.control_fifo_priority, 0, 99);
+  cfg.control_cpu = pipeline.integer("control_cpu", cfg.control_cpu, -1, 1023);
+  cfg.lock_memory = pipeline.boolean("lock_memory", cfg.lock_memory);
+  pipeline.finish();
   root.finish();
   return cfg;
 }

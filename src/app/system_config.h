@@ -27,6 +27,12 @@ struct SystemConfig {
   int image_height_px = 480;
   /// Address the API serves on. Default 127.0.0.1:8080.
   std::string listen = "127.0.0.1:8080";
+  /// Real-time settings of the 1 kHz control thread ("pipeline"): SCHED_FIFO priority (0 keeps
+  /// the default scheduler; default 80), CPU to pin it to (-1: none), mlockall. Refused settings
+  /// fall back with a warning (unprivileged users, containers).
+  int control_fifo_priority = 80;
+  int control_cpu = -1;
+  bool lock_memory = false;
 };
 
 SystemConfig load_system_config(const std::filesystem::path& path);

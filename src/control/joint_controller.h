@@ -25,6 +25,9 @@ struct JointTarget {
   Timestamp reach_by{0};
   /// Increases with every new target; 0 means "no target": hold.
   std::uint64_t seq = 0;
+  /// Capture time of the camera frame the target was computed from (0: none), for the
+  /// glass-to-servo latency.
+  Timestamp source_stamp{0};
 };
 
 enum class JointControlMode {

@@ -118,7 +118,7 @@ void TaskController::transition(Timestamp now, TaskState to, std::string reason,
 Status TaskController::start(Timestamp now) {
   const TaskState s = telemetry_.state;
   if (s != TaskState::kIdle && s != TaskState::kDone && s != TaskState::kAborted) {
-    return Status(StatusCode::kUnsafe, "start refused in state " + std::string(task_state_name(s)));
+    return Status(StatusCode::kFailedPrecondition, "start refused in state " + std::string(task_state_name(s)));
   }
   started_at_ = now;
   stationarity_.reset();
@@ -136,7 +136,7 @@ Status TaskController::start(Timestamp now) {
 
 Status TaskController::abort(Timestamp now, std::string_view why) {
   if (telemetry_.state == TaskState::kFault) {
-    return Status(StatusCode::kUnsafe, "abort refused: the task is in FAULT");
+    return Status(StatusCode::kFailedPrecondition, "abort refused: the task is in FAULT");
   }
   transition(now, TaskState::kAborted, std::string(why));
   return Status::ok();
@@ -146,7 +146,7 @@ Status TaskController::reset(Timestamp now) {
   const TaskState s = telemetry_.state;
   if (s != TaskState::kAborted && s != TaskState::kDone && s != TaskState::kFault &&
       s != TaskState::kIdle) {
-    return Status(StatusCode::kUnsafe,
+    return Status(StatusCode::kFailedPrecondition,
                   "reset refused in state " + std::string(task_state_name(s)) + " (abort first)");
   }
   transition(now, TaskState::kIdle, "reset");

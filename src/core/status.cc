@@ -22,6 +22,8 @@ std::string_view status_slug(StatusCode code) {
       return "fault";
     case StatusCode::kInternal:
       return "internal";
+    case StatusCode::kFailedPrecondition:
+      return "failed_precondition";
   }
   return "internal";
 }

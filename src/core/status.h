@@ -21,6 +21,7 @@ enum class StatusCode {
   kUnavailable,  // the peer (robot, camera) is not there
   kFault,        // the robot or a stage is in FAULT
   kInternal,
+  kFailedPrecondition,  // not allowed in the current state (e.g. start while running)
 };
 
 /// Stable lower-case slug of a code, used in CLI and API error objects.

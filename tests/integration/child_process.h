@@ -5,6 +5,7 @@
 #pragma once
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>
 #include <sys/types.h>
@@ -97,6 +98,27 @@ class ChildProcess {
     return exit_code_;
   }
 
+  /// The next line the child writes on stdout (without the newline); nullopt on timeout or EOF.
+  std::optional<std::string> read_line(std::chrono::milliseconds timeout) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    while (true) {
+      const std::size_t nl = stdout_.find('\n', line_start_);
+      if (nl != std::string::npos) {
+        std::string line = stdout_.substr(line_start_, nl - line_start_);
+        line_start_ = nl + 1;
+        return line;
+      }
+      if (stdout_fd_ < 0 || std::chrono::steady_clock::now() >= deadline) return std::nullopt;
+      pollfd p{stdout_fd_, POLLIN, 0};
+      if (poll(&p, 1, 20) > 0) {
+        char buffer[4096];
+        const ssize_t n = read(stdout_fd_, buffer, sizeof buffer);
+        if (n <= 0) return std::nullopt;
+        stdout_.append(buffer, static_cast<std::size_t>(n));
+      }
+    }
+  }
+
   /// Everything the child wrote on stdout; complete once it has exited.
   const std::string& stdout_text() {
     if (exit_code_ && stdout_fd_ >= 0) {
@@ -119,6 +141,7 @@ class ChildProcess {
   pid_t pid_ = -1;
   int stdout_fd_ = -1;
   std::string stdout_;
+  std::size_t line_start_ = 0;
   std::optional<int> exit_code_;
 };
 

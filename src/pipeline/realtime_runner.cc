@@ -1,0 +1,465 @@
+#include "pipeline/realtime_runner.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <stdexcept>
+
+#include "firmware_sim/workspace.h"
+
+namespace needlepick::pipeline {
+namespace {
+
+/// CLOCK_MONOTONIC as a Clock (what every pipeline thread stamps with).
+class MonotonicClock final : public Clock {
+ public:
+  Timestamp now() const noexcept override { return monotonic_now(); }
+};
+
+void copy_text(std::array<char, 64>& out, const std::string& s) {
+  const std::size_t n = std::min(s.size(), out.size() - 1);
+  std::memcpy(out.data(), s.data(), n);
+  out[n] = '\0';
+}
+
+/// Polling sleep of the non-real-time stages when there is nothing to do.
+constexpr auto kIdleSleep = std::chrono::microseconds(500);
+
+}  // namespace
+
+const char* thread_name(ThreadId id) {
+  switch (id) {
+    case ThreadId::kCapture:
+      return "capture";
+    case ThreadId::kTracking:
+      return "tracking";
+    case ThreadId::kEstimation:
+      return "estimation";
+    case ThreadId::kTask:
+      return "task";
+    case ThreadId::kControl:
+      return "control";
+  }
+  return "unknown";
+}
+
+RobotState RobotSnapshot::to_state() const {
+  RobotState s;
+  s.operating_state.state = state;
+  s.operating_state.is_homed = is_homed;
+  s.operating_state.is_busy = is_busy;
+  s.operating_state.sub_state = std::string(sub_state.data());
+  s.measured_js.position = measured;
+  s.setpoint_js.position = setpoint;
+  s.jaw_measured_js.position_rad = jaw_measured_rad;
+  s.jaw_setpoint_js.position_rad = jaw_setpoint_rad;
+  s.stale = stale;
+  s.last_update = stamp;
+  s.seq = seq;
+  return s;
+}
+
+RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> robot,
+                               PsmModel model, StereoRig calibrated_rig, VisionConfig vision,
+                               control::TaskConfig task, Pose X_RE, Pose X_RW,
+                               std::unique_ptr<StereoSource> source, std::optional<SimWorld> sim)
+    : config_(config),
+      robot_(std::move(robot)),
+      model_(std::move(model)),
+      rig_(std::move(calibrated_rig)),
+      vision_(std::move(vision)),
+      needle_model_(vision_.needle),
+      task_config_(std::move(task)),
+      X_RE_(X_RE),
+      X_RW_(X_RW),
+      source_(std::move(source)),
+      sim_(std::move(sim)),
+      tracker_triangulator_(rig_, vision_.triangulator),
+      tracker_(rig_, needle_model_, tracker_triangulator_, vision_.detector, vision_.tracker),
+      triangulator_(rig_, vision_.triangulator),
+      estimator_(needle_model_, vision_.estimator),
+      tool_observer_(rig_, triangulator_),
+      task_(model_, needle_model_, task_config_, X_RE_, X_RW_),
+      joints_(model_, task_config_.joint_control) {
+  if (!robot_) throw std::invalid_argument("pipeline: no robot backend");
+  if (!source_ && !sim_) throw std::invalid_argument("pipeline: no camera source and no sim world");
+  if (!(config_.control_rate_hz >= 10.0 && config_.control_rate_hz <= 5000.0)) {
+    throw std::invalid_argument("pipeline: control_rate_hz must be in [10, 5000]");
+  }
+  backend_ = std::string(robot_->backend());
+  if (sim_) {
+    if (!sim_->true_rig) throw std::invalid_argument("pipeline: sim world without a camera");
+    scene_ = std::make_unique<firmware_sim::Scene>(sim_->scene_config, sim_->seed);
+    renderer_ = std::make_unique<firmware_sim::StereoRenderer>(sim_->scene_config, *sim_->true_rig,
+                                                               sim_->renderer, sim_->seed);
+    for (const firmware_sim::WorkspacePlane& p : scene_->planes_R()) {
+      const Vector3 u = p.X_AB.linear().col(0) * p.width_m;
+      const Vector3 v = p.X_AB.linear().col(1) * p.height_m;
+      const Vector3 o = p.X_AB.translation();
+      planes_R_.push_back({o, o + u, o + u + v, o + v});
+    }
+  }
+  for (auto& t : timing_) t = std::make_unique<LatestValue<TimingStats>>();
+}
+
+RealtimeRunner::~RealtimeRunner() { stop(); }
+
+std::vector<std::string> RealtimeRunner::start() {
+  if (running_.exchange(true)) return {};
+  stop_ = false;
+  warnings_.clear();
+  if (config_.lock_memory) {
+    const std::string w = lock_memory();
+    if (!w.empty()) warnings_.push_back(w);
+  }
+  if (Status s = robot_->configure(); !s) warnings_.push_back("robot configure: " + s.message());
+  if (Status s = robot_->activate(); !s) warnings_.push_back("robot activate: " + s.message());
+  if (config_.auto_enable) {
+    state_commands_.try_push(StateCommand::kEnable);
+  }
+  threads_.emplace_back([this] { control_loop(); });
+  threads_.emplace_back([this] { task_loop(); });
+  threads_.emplace_back([this] { estimation_loop(); });
+  threads_.emplace_back([this] { tracking_loop(); });
+  threads_.emplace_back([this] { capture_loop(); });
+  // Give the control thread a moment to report whether real-time settings were refused.
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  return warnings_;
+}
+
+void RealtimeRunner::stop() {
+  if (!running_.load()) return;
+  stop_ = true;
+  for (std::thread& t : threads_) {
+    if (t.joinable()) t.join();
+  }
+  threads_.clear();
+  // Hold where the arm is, then let the backend go (the dVRK keeps holding its last setpoint).
+  (void)robot_->hold();
+  (void)robot_->write(monotonic_now());
+  (void)robot_->deactivate();
+  running_ = false;
+}
+
+void RealtimeRunner::emit(RuntimeEvent e) { events_.try_push(std::move(e)); }
+
+void RealtimeRunner::publish_timing(ThreadId id, const TimingStats& s) {
+  timing_[static_cast<std::size_t>(id)]->write(s);
+}
+
+PipelineTiming RealtimeRunner::timing() {
+  PipelineTiming t;
+  for (std::size_t i = 0; i < kThreadCount; ++i) t.threads[i] = timing_[i]->read();
+  t.frame_drops = frames_.rejected();
+  t.tracked_drops = tracked_.rejected();
+  t.perception_drops = perceived_.rejected();
+  t.event_drops = events_.rejected();
+  t.frame_depth = frames_.size();
+  t.tracked_depth = tracked_.size();
+  t.perception_depth = perceived_.size();
+  t.glass_to_servo_median_s = g2s_median_s_.load();
+  t.glass_to_servo_p99_s = g2s_p99_s_.load();
+  t.glass_to_servo_count = g2s_count_.load();
+  return t;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+void RealtimeRunner::control_loop() {
+  const std::string warning = apply_realtime(config_.control_realtime);
+  if (!warning.empty()) warnings_.push_back("control thread: " + warning);
+  const Duration period = from_seconds(1.0 / config_.control_rate_hz);
+  ThreadTiming timing(to_seconds(period));
+  LatencyHistogram g2s;
+  std::uint64_t last_target_seq = 0;
+  control::JointTarget target;
+  RobotSnapshot snap;
+  Timestamp deadline = monotonic_now();
+  bool enable_pending_home = false;
+  std::uint64_t tick = 0;
+  while (!stop_.load(std::memory_order_relaxed)) {
+    deadline += period;
+    sleep_until(deadline);
+    const Timestamp now = monotonic_now();
+    timing.begin(now, std::max(0.0, to_seconds(now - deadline)));
+    if (now - deadline > 10 * period) deadline = now;  // do not try to catch up after a stall
+
+    (void)robot_->read(now);
+    const RobotState& state = robot_->state();
+    while (const std::optional<StateCommand> c = state_commands_.try_pop()) {
+      (void)robot_->state_command(*c);
+      if (*c == StateCommand::kEnable && config_.auto_enable) enable_pending_home = true;
+    }
+    if (enable_pending_home && state.operating_state.state == OperatingState::kEnabled &&
+        !state.operating_state.is_busy) {
+      enable_pending_home = false;
+      if (!state.operating_state.is_homed) (void)robot_->state_command(StateCommand::kHome);
+    }
+    if (target_.read_if_new(target) && target.seq != last_target_seq) {
+      last_target_seq = target.seq;
+      if (target.source_stamp.count() > 0 && now > target.source_stamp) {
+        g2s.add(to_seconds(now - target.source_stamp));
+      }
+      joints_.set_target(target);
+    }
+    const control::JointControlTick jt = joints_.step(now, state, *robot_);
+    (void)robot_->write(now);
+
+    snap.state = state.operating_state.state;
+    snap.is_homed = state.operating_state.is_homed;
+    snap.is_busy = state.operating_state.is_busy;
+    if (std::strncmp(snap.sub_state.data(), state.operating_state.sub_state.c_str(),
+                     snap.sub_state.size() - 1) != 0) {
+      copy_text(snap.sub_state, state.operating_state.sub_state);
+    }
+    snap.measured = state.measured_js.position;
+    snap.setpoint = state.setpoint_js.position;
+    snap.jaw_measured_rad = state.jaw_measured_js.position_rad;
+    snap.jaw_setpoint_rad = state.jaw_setpoint_js.position_rad;
+    snap.stale = state.stale;
+    snap.stamp = now;
+    snap.seq = state.seq;
+    snap.joint_mode = jt.mode;
+    robot_for_task_.write(snap);
+    if (tick % 10 == 0) robot_for_server_.write(snap);
+    if (sim_ && sim_->arm != nullptr) {
+      instrument_.write(firmware_sim::instrument_state(sim_->arm->model(), sim_->arm->true_joints(),
+                                                       sim_->arm->true_jaw_rad()));
+    } else if (sim_ && state.measured_js.position.all_finite()) {
+      // A real arm in front of the simulated camera: the instrument follows the measured joints.
+      instrument_.write(firmware_sim::instrument_state(model_, state.measured_js.position,
+                                                       state.jaw_measured_js.position_rad));
+    }
+    timing.end(monotonic_now());
+    if (tick % 100 == 0) {
+      publish_timing(ThreadId::kControl, timing.stats());
+      g2s_median_s_ = g2s.quantile(0.5);
+      g2s_p99_s_ = g2s.quantile(0.99);
+      g2s_count_ = g2s.count();
+    }
+    ++tick;
+  }
+  publish_timing(ThreadId::kControl, timing.stats());
+}
+
+void RealtimeRunner::capture_loop() {
+  const double rate = sim_ ? sim_->frame_rate_hz : 25.0;
+  const Duration period = from_seconds(1.0 / rate);
+  ThreadTiming timing(to_seconds(period));
+  MonotonicClock clock;
+  Timestamp deadline = monotonic_now();
+  std::uint64_t seq = 0;
+  std::int64_t index = 0;
+  firmware_sim::InstrumentState instrument;
+  firmware_sim::RenderTruth truth;
+  while (!stop_.load(std::memory_order_relaxed)) {
+    deadline += period;
+    sleep_until(deadline);
+    const Timestamp now = monotonic_now();
+    timing.begin(now, std::max(0.0, to_seconds(now - deadline)));
+    if (now - deadline > 5 * period) deadline = now;
+    FrameSnapshot f;
+    if (sim_) {
+      if (instrument_.read_if_new(instrument)) scene_->set_instrument(instrument);
+      scene_->step(now);
+      renderer_->render(firmware_sim::render_state(*scene_), index++, f.left, f.right, truth);
+      f.capture_stamp = now;
+      f.seq = seq++;
+    } else {
+      Result<StereoFrame> r = source_->next(now);
+      if (!r) {
+        timing.end(monotonic_now());
+        if (source_->exhausted()) break;
+        continue;
+      }
+      f.left = r->left;
+      f.right = r->right;
+      f.capture_stamp = r->capture_stamp;
+      f.seq = seq++;
+    }
+    frame_for_server_.write(f);
+    frames_.try_push(std::move(f));
+    timing.end(monotonic_now());
+    publish_timing(ThreadId::kCapture, timing.stats());
+    (void)clock;
+  }
+}
+
+void RealtimeRunner::tracking_loop() {
+  ThreadTiming timing(0.0);
+  while (!stop_.load(std::memory_order_relaxed)) {
+    std::optional<FrameSnapshot> f = frames_.try_pop();
+    if (!f) {
+      std::this_thread::sleep_for(kIdleSleep);
+      continue;
+    }
+    timing.begin(monotonic_now());
+    TrackedFrame t;
+    t.frame = std::move(*f);
+    if (t.frame.left.type() == CV_8UC3 && t.frame.right.type() == CV_8UC3 &&
+        t.frame.left.size() == rig_.image_size() && t.frame.right.size() == rig_.image_size()) {
+      tracker_.step(t.frame.left, t.frame.right, t.frame.capture_stamp, t.observation);
+    }
+    tracked_.try_push(std::move(t));
+    timing.end(monotonic_now());
+    publish_timing(ThreadId::kTracking, timing.stats());
+  }
+}
+
+void RealtimeRunner::estimation_loop() {
+  ThreadTiming timing(0.0);
+  while (!stop_.load(std::memory_order_relaxed)) {
+    std::optional<TrackedFrame> t = tracked_.try_pop();
+    if (!t) {
+      std::this_thread::sleep_for(kIdleSleep);
+      continue;
+    }
+    timing.begin(monotonic_now());
+    PerceivedFrame p;
+    p.frame = std::move(t->frame);
+    PerceptionOutput& out = p.output;
+    out.seq = p.frame.seq;
+    out.capture_stamp = p.frame.capture_stamp;
+    out.observation = t->observation;
+    out.markers_E = triangulator_.triangulate_markers(out.observation, out.capture_stamp);
+    out.needle = estimator_.update(out.markers_E, out.capture_stamp);
+    out.output_stamp = monotonic_now();
+    out.latency =
+        out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};
+    PerceptionSnapshot snap;
+    snap.valid = true;
+    snap.output = out;
+    perception_for_server_.write(snap);
+    perceived_.try_push(std::move(p));
+    timing.end(monotonic_now());
+    publish_timing(ThreadId::kEstimation, timing.stats());
+  }
+}
+
+void RealtimeRunner::task_loop() {
+  ThreadTiming timing(0.0);
+  std::optional<PerceivedFrame> latest;
+  Timestamp last_step{0};
+  std::size_t events_seen = 0;
+  control::TaskState last_state = task_.state();
+  RobotSnapshot robot_snap;
+  const Duration idle_step = from_seconds(config_.task_idle_step_s);
+  while (!stop_.load(std::memory_order_relaxed)) {
+    const Timestamp now = monotonic_now();
+    robot_snap = robot_for_task_.read();
+    const RobotState robot = robot_snap.to_state();
+
+    // Commands.
+    while (const std::optional<Command> c = commands_.try_pop()) {
+      CommandReply reply;
+      reply.id = c->id;
+      switch (c->kind) {
+        case CommandKind::kStartGrasp:
+          if (robot.stale || robot.operating_state.state != OperatingState::kEnabled ||
+              !robot.operating_state.is_homed) {
+            reply.status = Status(StatusCode::kUnsafe,
+                                  "start_grasp refused: the arm is not enabled and homed");
+          } else {
+            reply.status = task_.start(now);
+          }
+          break;
+        case CommandKind::kAbort:
+          reply.status = task_.abort(now, "abort");
+          break;
+        case CommandKind::kReset:
+          reply.status = task_.reset(now);
+          break;
+        case CommandKind::kHome:
+        case CommandKind::kEnable:
+        case CommandKind::kDisable: {
+          const control::TaskState s = task_.state();
+          const bool moving =
+              s == control::TaskState::kFollowing || s == control::TaskState::kApproaching ||
+              s == control::TaskState::kGrasping || s == control::TaskState::kReturning;
+          if (moving && c->kind != CommandKind::kDisable) {
+            reply.status = Status(StatusCode::kUnsafe,
+                                  "refused while the task is " +
+                                      std::string(control::task_state_name(s)) + " (abort first)");
+            break;
+          }
+          if (moving) (void)task_.abort(now, "disable");
+          const StateCommand sc = c->kind == CommandKind::kHome     ? StateCommand::kHome
+                                  : c->kind == CommandKind::kEnable ? StateCommand::kEnable
+                                                                    : StateCommand::kDisable;
+          reply.status = state_commands_.try_push(sc)
+                             ? Status::ok()
+                             : Status(StatusCode::kUnavailable, "robot command queue full");
+          break;
+        }
+      }
+      reply.state_after = std::string(control::task_state_name(task_.state()));
+      replies_.try_push(std::move(reply));
+    }
+
+    // Newest perception output (older ones are dropped: the newest wins).
+    bool fresh = false;
+    while (std::optional<PerceivedFrame> p = perceived_.try_pop()) {
+      latest = std::move(p);
+      fresh = true;
+    }
+    if (fresh || now - last_step >= idle_step) {
+      timing.begin(now);
+      last_step = now;
+      ToolMarkerObservation tool;
+      if (fresh && robot.measured_js.position.all_finite() && task_config_.tool_loop.enabled) {
+        tool = tool_observer_.observe(latest->frame.left, latest->frame.right,
+                                      task_.predicted_tool_band_E(robot.measured_js.position));
+      }
+      control::TaskInput in;
+      in.now = now;
+      in.robot = &robot;
+      in.perception = latest ? &latest->output : nullptr;
+      in.tool = fresh ? &tool : nullptr;
+      if (std::optional<control::JointTarget> target = task_.step(in)) {
+        target->source_stamp = latest ? latest->output.capture_stamp : Timestamp{0};
+        target_.write(*target);
+      }
+      TaskSnapshot snap;
+      snap.telemetry = task_.telemetry();
+      snap.stamp = now;
+      snap.tool = tool;
+      task_for_server_.write(snap);
+      timing.end(monotonic_now());
+      publish_timing(ThreadId::kTask, timing.stats());
+    }
+    // Events.
+    const std::vector<control::TaskEvent>& ev = task_.events();
+    for (; events_seen < ev.size(); ++events_seen) {
+      const control::TaskEvent& e = ev[events_seen];
+      RuntimeEvent r;
+      r.stamp = e.stamp;
+      r.type = e.from != e.to ? "task_state" : "log";
+      r.from = std::string(control::task_state_name(e.from));
+      r.to = std::string(control::task_state_name(e.to));
+      r.reason = e.reason;
+      r.detail = e.detail;
+      r.level = "info";
+      emit(std::move(r));
+    }
+    if (task_.state() != last_state) {
+      const control::TaskState s = task_.state();
+      if (s == control::TaskState::kDone || s == control::TaskState::kAborted ||
+          s == control::TaskState::kFault) {
+        RuntimeEvent r;
+        r.stamp = now;
+        r.type = "task_finished";
+        r.to = std::string(control::task_state_name(s));
+        r.reason = ev.empty() ? "" : ev.back().reason;
+        r.detail = s == control::TaskState::kDone ? "grasped"
+                   : s == control::TaskState::kAborted
+                       ? (r.reason == "grasp_failed" ? "missed" : "aborted")
+                       : "failed";
+        emit(std::move(r));
+      }
+      last_state = s;
+    }
+    std::this_thread::sleep_for(kIdleSleep);
+  }
+}
+
+}  // namespace needlepick::pipeline

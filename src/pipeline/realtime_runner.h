@@ -1,0 +1,244 @@
+// The real-time pipeline (issue 7, DESIGN A2): one thread per stage, lock-free hand-offs.
+//
+//   capture (camera rate) ──SpscQueue<frame>──▶ tracking ──SpscQueue──▶ estimation
+//        ▲ instrument state (sim)                                       │ SpscQueue
+//        │ LatestValue                                                  ▼
+//   control (1 kHz, absolute deadlines) ◀──LatestValue<JointTarget>── task (PBVS, FSM)
+//        │ RobotIo read/write                                          ▲ commands (SpscQueue)
+//        └──LatestValue<RobotSnapshot>──▶ task, server                 │ replies, events
+//                                                                 server (io thread)
+//
+// The control thread never locks, allocates, logs or touches the network in its steady state
+// (tested by counting allocations). Each queue is single-producer/single-consumer; each
+// LatestValue has one writer and one reader. The server reads telemetry only through
+// `Telemetry` (latest values it polls) and talks to the task thread through `post()`/`poll()`.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "control/joint_controller.h"
+#include "control/task_controller.h"
+#include "core/latest_value.h"
+#include "core/spsc_queue.h"
+#include "core/time.h"
+#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/scene.h"
+#include "firmware_sim/stereo_renderer.h"
+#include "kinematics/psm_model.h"
+#include "pipeline/rt_thread.h"
+#include "pipeline/thread_timing.h"
+#include "robot_io/robot_io.h"
+#include "vision/marker_tracker.h"
+#include "vision/needle_estimator.h"
+#include "vision/stereo_source.h"
+#include "vision/tool_marker_observer.h"
+#include "vision/triangulator.h"
+#include "vision/vision_config.h"
+
+namespace needlepick::pipeline {
+
+/// Robot state as a trivially copyable snapshot (copying a RobotState could allocate).
+struct RobotSnapshot {
+  OperatingState state = OperatingState::kDisabled;
+  bool is_homed = false;
+  bool is_busy = false;
+  std::array<char, 64> sub_state{};
+  JointPositions measured;
+  JointPositions setpoint;
+  double jaw_measured_rad = 0.0;
+  double jaw_setpoint_rad = 0.0;
+  bool stale = true;
+  Timestamp stamp{0};
+  std::uint64_t seq = 0;
+  /// The joint stage's mode this tick.
+  control::JointControlMode joint_mode = control::JointControlMode::kIdle;
+  RobotState to_state() const;
+};
+
+/// What the estimation thread produced for one frame, without the images.
+struct PerceptionSnapshot {
+  bool valid = false;
+  PerceptionOutput output;
+};
+
+struct FrameSnapshot {
+  std::uint64_t seq = 0;
+  Timestamp capture_stamp{0};
+  cv::Mat left, right;
+};
+
+struct TaskSnapshot {
+  control::TaskTelemetry telemetry;
+  Timestamp stamp{0};
+  ToolMarkerObservation tool;
+};
+
+enum class ThreadId { kCapture, kTracking, kEstimation, kTask, kControl };
+inline constexpr std::size_t kThreadCount = 5;
+const char* thread_name(ThreadId id);
+
+struct PipelineTiming {
+  std::array<TimingStats, kThreadCount> threads{};
+  std::uint64_t frame_drops = 0, tracked_drops = 0, perception_drops = 0, event_drops = 0;
+  std::size_t frame_depth = 0, tracked_depth = 0, perception_depth = 0;
+  double glass_to_servo_median_s = 0.0;
+  double glass_to_servo_p99_s = 0.0;
+  std::uint64_t glass_to_servo_count = 0;
+};
+
+/// Commands from the server to the task thread.
+enum class CommandKind { kStartGrasp, kAbort, kReset, kHome, kEnable, kDisable };
+struct Command {
+  std::uint64_t id = 0;
+  CommandKind kind = CommandKind::kAbort;
+};
+struct CommandReply {
+  std::uint64_t id = 0;
+  Status status;
+  std::string state_after;
+};
+
+struct RuntimeEvent {
+  Timestamp stamp{0};
+  std::string type;  // "task_state", "task_finished", "log"
+  std::string from, to, reason, detail, level;
+};
+
+struct PipelineConfig {
+  double control_rate_hz = 1000.0;
+  /// Largest time without a new perception output before the task is stepped anyway (so that
+  /// it sees the needle go stale and holds). Unit: s.
+  double task_idle_step_s = 0.04;
+  RealtimeOptions control_realtime;
+  bool lock_memory = false;
+  /// Enable and home the arm at start.
+  bool auto_enable = true;
+};
+
+/// The simulated world when the robot backend is `sim`: the scene the camera renders and whose
+/// instrument follows the arm's true joints.
+struct SimWorld {
+  firmware_sim::SceneConfig scene_config;
+  std::uint64_t seed = 1;
+  std::optional<StereoRig> true_rig;
+  firmware_sim::RendererConfig renderer;
+  double frame_rate_hz = 25.0;
+  /// The arm (inside the sim backend) whose true joints drive the instrument.
+  const firmware_sim::SimulatedPsm* arm = nullptr;
+};
+
+class RealtimeRunner {
+ public:
+  /// `source` may be null when `sim` is given (the synthetic camera renders the sim world).
+  /// Throws std::invalid_argument for inconsistent parts.
+  RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> robot, PsmModel model,
+                 StereoRig calibrated_rig, VisionConfig vision, control::TaskConfig task, Pose X_RE,
+                 Pose X_RW, std::unique_ptr<StereoSource> source, std::optional<SimWorld> sim);
+  ~RealtimeRunner();
+  RealtimeRunner(const RealtimeRunner&) = delete;
+  RealtimeRunner& operator=(const RealtimeRunner&) = delete;
+
+  /// Starts the threads; returns warnings (real-time settings refused, …).
+  std::vector<std::string> start();
+  /// Holds the robot, stops and joins every thread. Idempotent.
+  void stop();
+  bool running() const { return running_.load(); }
+
+  // --- server side (one thread) ---
+  /// Queues a command for the task thread; false when the queue is full.
+  bool post(const Command& command) { return commands_.try_push(command); }
+  std::optional<CommandReply> poll_reply() { return replies_.try_pop(); }
+  std::optional<RuntimeEvent> poll_event() { return events_.try_pop(); }
+  /// Newest values (each has this single reader).
+  const RobotSnapshot& robot() { return robot_for_server_.read(); }
+  const PerceptionSnapshot& perception() { return perception_for_server_.read(); }
+  const TaskSnapshot& task() { return task_for_server_.read(); }
+  const FrameSnapshot& frame() { return frame_for_server_.read(); }
+  PipelineTiming timing();
+
+  const PsmModel& model() const { return model_; }
+  const NeedleModel& needle_model() const { return needle_model_; }
+  const Pose& X_RE() const { return X_RE_; }
+  const Pose& X_RW() const { return X_RW_; }
+  const StereoRig& rig() const { return rig_; }
+  std::string_view backend() const { return backend_; }
+  /// The workspace boards in R when a sim world is present (for the 3D view).
+  const std::vector<std::array<Vector3, 4>>& planes_R() const { return planes_R_; }
+
+ private:
+  struct TrackedFrame {
+    FrameSnapshot frame;
+    StereoObservation observation;
+  };
+  struct PerceivedFrame {
+    FrameSnapshot frame;
+    PerceptionOutput output;
+  };
+
+  void capture_loop();
+  void tracking_loop();
+  void estimation_loop();
+  void task_loop();
+  void control_loop();
+  void publish_timing(ThreadId id, const TimingStats& s);
+  void emit(RuntimeEvent e);
+
+  PipelineConfig config_;
+  std::unique_ptr<RobotIo> robot_;
+  std::string backend_;
+  PsmModel model_;
+  StereoRig rig_;
+  VisionConfig vision_;
+  NeedleModel needle_model_;
+  control::TaskConfig task_config_;
+  Pose X_RE_, X_RW_;
+  std::unique_ptr<StereoSource> source_;
+  std::optional<SimWorld> sim_;
+  std::unique_ptr<firmware_sim::Scene> scene_;
+  std::unique_ptr<firmware_sim::StereoRenderer> renderer_;
+  std::vector<std::array<Vector3, 4>> planes_R_;
+
+  // Stages.
+  Triangulator tracker_triangulator_;
+  MarkerTracker tracker_;
+  Triangulator triangulator_;
+  NeedleEstimator estimator_;
+  ToolMarkerObserver tool_observer_;
+  control::TaskController task_;
+  control::JointController joints_;
+
+  // Hand-offs.
+  SpscQueue<FrameSnapshot> frames_{2};
+  SpscQueue<TrackedFrame> tracked_{2};
+  SpscQueue<PerceivedFrame> perceived_{2};
+  SpscQueue<Command> commands_{64};
+  SpscQueue<CommandReply> replies_{64};
+  SpscQueue<RuntimeEvent> events_{1024};
+  SpscQueue<StateCommand> state_commands_{16};
+  LatestValue<control::JointTarget> target_;
+  LatestValue<RobotSnapshot> robot_for_task_;
+  LatestValue<RobotSnapshot> robot_for_server_;
+  LatestValue<firmware_sim::InstrumentState> instrument_;
+  LatestValue<PerceptionSnapshot> perception_for_server_;
+  LatestValue<TaskSnapshot> task_for_server_;
+  LatestValue<FrameSnapshot> frame_for_server_;
+  std::array<std::unique_ptr<LatestValue<TimingStats>>, kThreadCount> timing_;
+  // Written by the control thread, read by timing() (atomics: a torn pair is harmless).
+  std::atomic<double> g2s_median_s_{0.0}, g2s_p99_s_{0.0};
+  std::atomic<std::uint64_t> g2s_count_{0};
+
+  std::atomic<bool> running_{false};
+  std::atomic<bool> stop_{false};
+  std::vector<std::thread> threads_;
+  std::vector<std::string> warnings_;
+};
+
+}  // namespace needlepick::pipeline
