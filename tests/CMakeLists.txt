@@ -5,10 +5,11 @@ add_library(needlepick_catch_main STATIC catch_main.cc)
 add_custom_target(needlepick_threaded_tests)
 target_link_libraries(needlepick_catch_main PUBLIC Catch2::Catch2)
 
-# needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <label>]) — one label:
-# unit, integration or threaded (threaded tests also run under TSan).
+# needlepick_add_test(NAME <name> SOURCES <files> LIBS <libs> [LABELS <label>] [SERIAL]) — one
+# label: unit, integration or threaded (threaded tests also run under TSan). SERIAL: real-time
+# tests that must not share the two cores with other tests.
 function(needlepick_add_test)
-  cmake_parse_arguments(T "" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(T "SERIAL" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
   target_link_libraries(${T_NAME} PRIVATE needlepick_catch_main ${T_LIBS})
   target_include_directories(${T_NAME} PRIVATE ${CMAKE_SOURCE_DIR}/tests)
@@ -18,7 +19,11 @@ function(needlepick_add_test)
     NEEDLEPICK_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   needlepick_target(${T_NAME})
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}")
+  if(T_SERIAL)
+    catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}" RUN_SERIAL TRUE)
+  else()
+    catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}")
+  endif()
   if("threaded" IN_LIST T_LABELS)
     add_dependencies(needlepick_threaded_tests ${T_NAME})
   endif()
@@ -26,6 +31,17 @@ endfunction()
 
 add_subdirectory(unit)
 add_subdirectory(integration)
+
+# The status page in Debian's chromium driven by npm playwright-core (issue 7): opens the page
+# of a real `needlepick run`, clicks Start grasp, waits for DONE, saves screenshots under
+# build/artifacts/browser. Label "browser"; run alone (it is a real-time grasp).
+find_program(NEEDLEPICK_NODE node REQUIRED)
+add_test(NAME browser_status_page_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_SOURCE_DIR}/tests/browser/status_page_test.mjs
+    --server-cmd "${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/needlepick run --listen 127.0.0.1:0"
+    --out ${CMAKE_BINARY_DIR}/artifacts/browser)
+set_tests_properties(browser_status_page_test PROPERTIES LABELS browser RUN_SERIAL TRUE
+  TIMEOUT 300)
 if(NEEDLEPICK_BUILD_PERF)
   add_subdirectory(perf)
 endif()

@@ -59,6 +59,45 @@ std::filesystem::path write_token_file(const std::string& token, std::uint16_t p
   return path;
 }
 
+}  // namespace
+
+std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
+                                                        const std::filesystem::path& task_file,
+                                                        const std::filesystem::path& vision_file,
+                                                        pipeline::PipelineConfig pc) {
+  PsmModel model(load_psm_kinematics(cfg.kinematics_file));
+  // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
+  // start-up naming the file and field (ConfigError).
+  StereoRig rig =
+      StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
+  const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
+  const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
+  const Pose X_RE = X_RW * X_EW.inverse();
+  VisionConfig vision = load_vision_config(vision_file);
+  control::TaskConfig task = control::load_task_config(task_file);
+
+  std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
+  // The camera: the simulated endoscope renders the simulated scene. With the sim backend the
+  // instrument in view follows the arm's true joints; with a real arm it follows the measured
+  // ones (hardware in the loop with a simulated camera).
+  pipeline::SimWorld world;
+  const firmware_sim::SyntheticSourceConfig camera =
+      firmware_sim::load_synthetic_source_config(firmware_sim::default_renderer_config_path());
+  world.scene_config = firmware_sim::load_scene_config(firmware_sim::default_scene_config_path());
+  world.seed = cfg.robot_io.sim.seed;
+  world.true_rig = StereoRig::load(camera.camera_calibration);
+  world.true_rig = firmware_sim::rig_for_resolution(
+      *world.true_rig, cv::Size(cfg.image_width_px, cfg.image_height_px));
+  world.renderer = camera.renderer;
+  world.frame_rate_hz = camera.frame_rate_hz;
+  if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) world.arm = &sim->arm();
+  pc.auto_enable = true;
+  return std::make_unique<pipeline::RealtimeRunner>(
+      pc, std::move(robot), std::move(model), std::move(rig), std::move(vision), std::move(task),
+      X_RE, X_RW, nullptr, std::move(world));
+}
+
+namespace {
 nlohmann::json run(const std::vector<std::string>& raw) {
   const Arguments args(raw, {"config", "listen", "token", "task", "vision"});
   const std::filesystem::path config_path =
@@ -80,44 +119,15 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     throw usage_error("--listen port must be 0..65535, got '" + listen.substr(colon + 1) + "'");
   }
 
-  PsmModel model(load_psm_kinematics(cfg.kinematics_file));
-  // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
-  // start-up naming the file and field (ConfigError).
-  StereoRig rig =
-      StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
-  const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
-  const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
-  const Pose X_RE = X_RW * X_EW.inverse();
-  VisionConfig vision =
-      load_vision_config(args.optional("vision").value_or(default_vision_config_path().string()));
-  control::TaskConfig task = control::load_task_config(
-      args.optional("task").value_or(control::default_task_config_path().string()));
-
-  std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
-  // The camera: the simulated endoscope renders the simulated scene. With the sim backend the
-  // instrument in view follows the arm's true joints; with a real arm it follows the measured
-  // ones (hardware in the loop with a simulated camera).
-  pipeline::SimWorld world;
-  const firmware_sim::SyntheticSourceConfig camera =
-      firmware_sim::load_synthetic_source_config(firmware_sim::default_renderer_config_path());
-  world.scene_config = firmware_sim::load_scene_config(firmware_sim::default_scene_config_path());
-  world.seed = cfg.robot_io.sim.seed;
-  world.true_rig = StereoRig::load(camera.camera_calibration);
-  world.true_rig = firmware_sim::rig_for_resolution(
-      *world.true_rig, cv::Size(cfg.image_width_px, cfg.image_height_px));
-  world.renderer = camera.renderer;
-  world.frame_rate_hz = camera.frame_rate_hz;
-  if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) world.arm = &sim->arm();
-
   pipeline::PipelineConfig pc;
-  pc.auto_enable = true;
   pc.control_realtime.fifo_priority = cfg.control_fifo_priority;
   pc.control_realtime.cpu = cfg.control_cpu;
   pc.lock_memory = cfg.lock_memory;
-  const std::string backend(robot->backend());
-  pipeline::RealtimeRunner runner(pc, std::move(robot), std::move(model), std::move(rig),
-                                  std::move(vision), std::move(task), X_RE, X_RW, nullptr,
-                                  std::move(world));
+  std::unique_ptr<pipeline::RealtimeRunner> runner_owner = make_pipeline(
+      cfg, args.optional("task").value_or(control::default_task_config_path().string()),
+      args.optional("vision").value_or(default_vision_config_path().string()), pc);
+  pipeline::RealtimeRunner& runner = *runner_owner;
+  const std::string backend(runner.backend());
 
   // Token: --token, $NEEDLEPICK_TOKEN, or a random one.
   std::string token = args.optional("token").value_or("");

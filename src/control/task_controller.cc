@@ -112,13 +112,15 @@ void TaskController::transition(Timestamp now, TaskState to, std::string reason,
   events_.push_back({now, telemetry_.state, to, std::move(reason), std::move(detail)});
   telemetry_.state = to;
   telemetry_.phase = TaskPhase::kNone;
+  hold_sent_ = false;
   phase_started_ = now;
 }
 
 Status TaskController::start(Timestamp now) {
   const TaskState s = telemetry_.state;
   if (s != TaskState::kIdle && s != TaskState::kDone && s != TaskState::kAborted) {
-    return Status(StatusCode::kFailedPrecondition, "start refused in state " + std::string(task_state_name(s)));
+    return Status(StatusCode::kFailedPrecondition,
+                  "start refused in state " + std::string(task_state_name(s)));
   }
   started_at_ = now;
   stationarity_.reset();
@@ -259,12 +261,14 @@ std::optional<JointTarget> TaskController::step(const TaskInput& in) {
   robot_was_fresh_ = true;
   const JointPositions& q = robot.measured_js.position;
   if (s == TaskState::kAborted) {
-    // Hold at the measured position, once; afterwards the joint stage keeps holding.
-    if (have_last_target_ && q_last_target_ == q) return std::nullopt;
+    // Hold at the measured position, once; afterwards the joint stage keeps holding it.
+    if (hold_sent_) return std::nullopt;
+    hold_sent_ = true;
     return make_target(now, q, robot.jaw_measured_js.position_rad, 0.0);
   }
   if (to_seconds(now - started_at_) > config_.safety.task_timeout_s) {
     transition(now, TaskState::kAborted, "timeout");
+    hold_sent_ = true;
     return make_target(now, q, robot.jaw_measured_js.position_rad, 0.0);
   }
 

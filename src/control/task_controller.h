@@ -192,6 +192,7 @@ class TaskController {
   JointPositions q_last_target_;
   bool have_last_target_ = false;
   double jaw_target_ = 0.0;
+  bool hold_sent_ = false;  // ABORTED: the hold target went out
 };
 
 }  // namespace needlepick::control

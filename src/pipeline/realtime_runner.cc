@@ -78,7 +78,8 @@ RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> r
       tracker_(rig_, needle_model_, tracker_triangulator_, vision_.detector, vision_.tracker),
       triangulator_(rig_, vision_.triangulator),
       estimator_(needle_model_, vision_.estimator),
-      tool_observer_(rig_, triangulator_),
+      tool_triangulator_(rig_, vision_.triangulator),
+      tool_observer_(rig_, tool_triangulator_),
       task_(model_, needle_model_, task_config_, X_RE_, X_RW_),
       joints_(model_, task_config_.joint_control) {
   if (!robot_) throw std::invalid_argument("pipeline: no robot backend");
@@ -108,12 +109,15 @@ std::vector<std::string> RealtimeRunner::start() {
   if (running_.exchange(true)) return {};
   stop_ = false;
   warnings_.clear();
-  if (config_.lock_memory) {
-    const std::string w = lock_memory();
-    if (!w.empty()) warnings_.push_back(w);
+  {
+    const std::lock_guard<std::mutex> lock(warnings_mutex_);
+    if (config_.lock_memory) {
+      const std::string w = lock_memory();
+      if (!w.empty()) warnings_.push_back(w);
+    }
+    if (Status s = robot_->configure(); !s) warnings_.push_back("robot configure: " + s.message());
+    if (Status s = robot_->activate(); !s) warnings_.push_back("robot activate: " + s.message());
   }
-  if (Status s = robot_->configure(); !s) warnings_.push_back("robot configure: " + s.message());
-  if (Status s = robot_->activate(); !s) warnings_.push_back("robot activate: " + s.message());
   if (config_.auto_enable) {
     state_commands_.try_push(StateCommand::kEnable);
   }
@@ -124,6 +128,7 @@ std::vector<std::string> RealtimeRunner::start() {
   threads_.emplace_back([this] { capture_loop(); });
   // Give the control thread a moment to report whether real-time settings were refused.
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  const std::lock_guard<std::mutex> lock(warnings_mutex_);
   return warnings_;
 }
 
@@ -167,7 +172,10 @@ PipelineTiming RealtimeRunner::timing() {
 
 void RealtimeRunner::control_loop() {
   const std::string warning = apply_realtime(config_.control_realtime);
-  if (!warning.empty()) warnings_.push_back("control thread: " + warning);
+  if (!warning.empty()) {
+    const std::lock_guard<std::mutex> lock(warnings_mutex_);  // once, before the loop
+    warnings_.push_back("control thread: " + warning);
+  }
   const Duration period = from_seconds(1.0 / config_.control_rate_hz);
   ThreadTiming timing(to_seconds(period));
   LatencyHistogram g2s;
@@ -231,6 +239,7 @@ void RealtimeRunner::control_loop() {
                                                        state.jaw_measured_js.position_rad));
     }
     timing.end(monotonic_now());
+    if (config_.on_control_tick) config_.on_control_tick(tick);
     if (tick % 100 == 0) {
       publish_timing(ThreadId::kControl, timing.stats());
       g2s_median_s_ = g2s.quantile(0.5);

@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <thread>
@@ -121,6 +122,9 @@ struct PipelineConfig {
   bool lock_memory = false;
   /// Enable and home the arm at start.
   bool auto_enable = true;
+  /// Called by the control thread at the end of every tick with the tick index (tests use it
+  /// to count that thread's allocations). Must not block or allocate.
+  std::function<void(std::uint64_t)> on_control_tick;
 };
 
 /// The simulated world when the robot backend is `sim`: the scene the camera renders and whose
@@ -211,6 +215,7 @@ class RealtimeRunner {
   MarkerTracker tracker_;
   Triangulator triangulator_;
   NeedleEstimator estimator_;
+  Triangulator tool_triangulator_;  // the task thread's own (triangulators keep buffers)
   ToolMarkerObserver tool_observer_;
   control::TaskController task_;
   control::JointController joints_;
@@ -238,6 +243,7 @@ class RealtimeRunner {
   std::atomic<bool> running_{false};
   std::atomic<bool> stop_{false};
   std::vector<std::thread> threads_;
+  std::mutex warnings_mutex_;  // the control thread reports refused real-time settings once
   std::vector<std::string> warnings_;
 };
 

@@ -1,0 +1,3 @@
+needlepick_add_test(NAME server_rpc_test
+  SOURCES rpc_test.cc
+  LIBS needlepick_server LABELS unit)
