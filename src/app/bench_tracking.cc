@@ -211,8 +211,8 @@ class MethodScore {
     // needle pose while some are hidden), each within kCorrectWithin_m of the truth.
     bool fully = needle.state != NeedleTrackState::kLost;
     for (std::size_t i = 0; i < kMarkerCount && fully; ++i) {
-      const Vector3 p_E = markers[i].valid ? markers[i].p_E
-                                           : Vector3(needle.X_EN * model.marker_N(kAllMarkers[i]));
+      const Vector3 p_E =
+          markers[i].valid ? markers[i].p_E : Vector3(needle.X_EN * model.marker_N(kAllMarkers[i]));
       fully = (p_E - truth.p_E_markers[i]).norm() <= kCorrectWithin_m;
     }
     if (fully) {
