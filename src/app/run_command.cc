@@ -21,6 +21,10 @@
 #include "robot_io/robot_io_factory.h"
 #include "robot_io/sim_robot_io.h"
 #include "server/server.h"
+
+#include <boost/asio.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
 #include "vision/stereo_rig.h"
 #include "vision/vision_config.h"
 
@@ -192,6 +196,44 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   return nlohmann::json(nlohmann::json::value_t::discarded);
 }
 
+/// `needlepick health`: GET /healthz of a running controller (the container's HEALTHCHECK).
+nlohmann::json health(const std::vector<std::string>& raw) {
+  const Arguments args(raw, {"listen", "timeout"});
+  const std::string listen = args.optional("listen").value_or("127.0.0.1:8080");
+  const std::size_t colon = listen.rfind(':');
+  if (colon == std::string::npos) throw usage_error("--listen must be HOST:PORT");
+  const long long timeout_ms = args.integer("timeout", 2000, 1, 60000);
+  namespace beast = boost::beast;
+  namespace http = beast::http;
+  namespace net = boost::asio;
+  try {
+    net::io_context io;
+    beast::tcp_stream stream(io);
+    stream.expires_after(std::chrono::milliseconds(timeout_ms));
+    const std::string host =
+        listen.substr(0, colon) == "0.0.0.0" ? "127.0.0.1" : listen.substr(0, colon);
+    const auto port = static_cast<unsigned short>(std::stoi(listen.substr(colon + 1)));
+    stream.connect(net::ip::tcp::endpoint(net::ip::make_address(host), port));
+    http::request<http::empty_body> req{http::verb::get, "/healthz", 11};
+    req.set(http::field::host, host + ":" + std::to_string(port));
+    http::write(stream, req);
+    beast::flat_buffer buffer;
+    http::response<http::string_body> res;
+    http::read(stream, buffer, res);
+    if (res.result() != http::status::ok) {
+      throw CliError("unhealthy", "GET /healthz answered " + std::to_string(res.result_int()), 1);
+    }
+    return {{"ok", true}, {"listen", listen}};
+  } catch (const CliError&) {
+    throw;
+  } catch (const boost::system::system_error& e) {
+    throw CliError("unavailable",
+                   "no controller answering on " + listen + ": " + e.code().message(), 1);
+  } catch (const std::exception& e) {
+    throw CliError("unavailable", "no controller answering on " + listen + ": " + e.what(), 1);
+  }
+}
+
 }  // namespace
 
 std::vector<Subcommand> run_commands() {
@@ -201,7 +243,11 @@ std::vector<Subcommand> run_commands() {
            "Start the controller (simulated robot by default): the real-time pipeline and the "
            "HTTP/WebSocket API with the status page. Prints one JSON line with the URL (token in "
            "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0.",
-           run}};
+           run},
+          {"health", "needlepick health [--listen HOST:PORT] [--timeout MS]",
+           "Checks that a controller answers GET /healthz (exit 0) — the container's "
+           "HEALTHCHECK. Default 127.0.0.1:8080.",
+           health}};
 }
 
 }  // namespace needlepick::app

@@ -7,6 +7,8 @@
 
 #include "firmware_sim/workspace.h"
 
+#include <opencv2/core/utility.hpp>
+
 namespace needlepick::pipeline {
 namespace {
 
@@ -83,6 +85,9 @@ RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> r
       task_(model_, needle_model_, task_config_, X_RE_, X_RW_),
       joints_(model_, task_config_.joint_control) {
   if (!robot_) throw std::invalid_argument("pipeline: no robot backend");
+  // The stages run on their own threads; OpenCV's internal pool (TBB) would compete with them
+  // for the same cores and hide its synchronisation from ThreadSanitizer. Sequential OpenCV.
+  cv::setNumThreads(0);
   if (!source_ && !sim_) throw std::invalid_argument("pipeline: no camera source and no sim world");
   if (!(config_.control_rate_hz >= 10.0 && config_.control_rate_hz <= 5000.0)) {
     throw std::invalid_argument("pipeline: control_rate_hz must be in [10, 5000]");

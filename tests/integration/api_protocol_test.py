@@ -692,6 +692,41 @@ async def ensure_idle(server: ServerProcess) -> None:
     await wait_task_state(server.port, "IDLE", 10)
 
 
+async def ensure_ready(server: ServerProcess, on_recover: Optional[Callable[[str], None]] = None,
+                       timeout_s: float = 20.0) -> None:
+    """Task IDLE and the arm ENABLED and homed. An arm found in FAULT (e.g. the simulated dVRK's
+    30 ms watchdog after the process was descheduled) is re-enabled and homed through the API,
+    and `on_recover` is told what was found."""
+    await ensure_idle(server)
+    st = await asyncio.to_thread(http_status, server.port)
+    op = st["operating_state"]
+    if op["state"] == "ENABLED" and op["is_homed"] and not st.get("robot_stale"):
+        return
+    if on_recover:
+        on_recover(f"arm found {op['state']} (sub_state {op.get('sub_state')!r}, homed {op['is_homed']}); "
+                   "re-enabling and homing it through the API")
+    c = await RpcClient.connect(server.ws_url, "ensure-ready")
+    try:
+        await c.authenticate(server.token)
+        deadline = time.monotonic() + timeout_s
+        sent_home = False
+        while True:
+            st = await asyncio.to_thread(http_status, server.port)
+            op = st["operating_state"]
+            if op["state"] == "ENABLED" and op["is_homed"]:
+                return
+            if time.monotonic() > deadline:
+                raise CheckFailed(f"the arm could not be brought back to ENABLED and homed: {op}")
+            if op["state"] != "ENABLED":
+                await c.call("enable")
+            elif not op["is_homed"] and not op["is_busy"] and not sent_home:
+                await c.call("home")
+                sent_home = True
+            await asyncio.sleep(0.3)
+    finally:
+        await c.close()
+
+
 class RttProbe:
     """Times `status` round trips on its own connection, every `period_s`, until stopped.
     Also samples the server's RSS."""
@@ -720,6 +755,9 @@ class RttProbe:
                     self.errors += 1
             except (CheckFailed, ConnectionError):
                 self.errors += 1
+            except websockets.exceptions.ConnectionClosed:
+                self.errors += 1
+                break
             rss = self.server.rss_bytes() or 0
             self.rss_max = max(self.rss_max, rss)
             try:
@@ -731,6 +769,7 @@ class RttProbe:
         self._stop.set()
         if self._task:
             await self._task
+            self._task = None
         out = summary_ms(self.rtts_s)
         out["errors"] = self.errors
         return out
@@ -757,6 +796,14 @@ class Context:
         self.server = server
         self.figures: dict = {}
         self.warnings: list[str] = []
+        self.arm_recoveries: list[str] = []
+
+    async def ready(self, scenario: str) -> None:
+        """Before a scenario that moves the arm: IDLE, ENABLED and homed (recovering a FAULT)."""
+        def told(what: str) -> None:
+            self.arm_recoveries.append(f"before {scenario}: {what}")
+            self.warn(f"before {scenario}: {what}")
+        await ensure_ready(self.server, told)
 
     @property
     def port(self) -> int:
@@ -890,7 +937,7 @@ async def check_host_and_origin(ctx: Context) -> None:
 
 async def check_ws_auth_and_control(ctx: Context) -> None:
     port, token = ctx.port, ctx.server.token
-    await ensure_idle(ctx.server)
+    await ctx.ready("the authentication scenario")
     a = await RpcClient.connect(ctx.server.ws_url, "A")
     b = await RpcClient.connect(ctx.server.ws_url, "B")
     c = await RpcClient.connect(ctx.server.ws_url, "C (never authenticates)")
@@ -1184,10 +1231,11 @@ async def check_stalled_client(ctx: Context) -> None:
 
 async def check_grasp_under_load(ctx: Context, n_clients: int = 40) -> None:
     server = ctx.server
-    await ensure_idle(server)
+    await ctx.ready("the loaded grasp")
     rss_before = server.rss_bytes()
     cpu_before = server.cpu_seconds()
     controller = prober = None
+    probe: Optional[RttProbe] = None
     readers: list[RpcClient] = []
     stalled = StalledClient(server.port, rcvbuf=4096)
     try:
@@ -1248,15 +1296,20 @@ async def check_grasp_under_load(ctx: Context, n_clients: int = 40) -> None:
              f"{rtt.get('median_ms')} ms p99 {rtt.get('p99_ms')} ms max {rtt.get('max_ms')} ms "
              f"({rtt.get('count')} samples); RSS {rss_before and rss_before / MIB:.0f} → "
              f"{rss_after and rss_after / MIB:.0f} MiB")
-        expect(finished.get("outcome") == "grasped",
-               f"task_finished outcome {finished.get('outcome')!r} (expected grasped): {finished}; "
-               f"transitions {transitions}")
+        if finished.get("outcome") != "grasped":
+            st = await asyncio.to_thread(http_status, server.port)
+            raise CheckFailed(f"task_finished outcome {finished.get('outcome')!r} (expected grasped): "
+                              f"{finished}; transitions {transitions}; operating_state now "
+                              f"{st['operating_state']}; control thread timing "
+                              f"{json.dumps((timing or {}).get('threads', {}).get('control'))}")
         expect(not closed, f"subscribed clients were disconnected: {closed[:5]}")
         expect(not starving, f"clients missing a telemetry topic: {starving[:5]}")
         expect(rtt.get("count", 0) > 0, f"no status round trip succeeded during the grasp ({rtt})")
         expect(rss_after is not None and rss_after < MEMORY_LIMIT_BYTES,
                f"server RSS {rss_after} bytes ≥ {MEMORY_LIMIT_BYTES / GIB:.0f} GiB")
     finally:
+        if probe is not None:
+            await probe.stop()
         stalled.close()
         if controller is not None and not controller.closed.is_set():
             try:
@@ -1308,45 +1361,60 @@ async def fox_collect(ws, seconds: float) -> tuple[collections.Counter, dict, li
             texts.append(json.loads(msg))
 
 
-async def check_foxglove(ctx: Context) -> None:
-    required = {"foxglove.CompressedImage", "foxglove.FrameTransforms", "foxglove.PoseInFrame", "foxglove.Log"}
-    for sub in ("foxglove.sdk.v1",):  # the other subprotocol must be chosen too
-        ws = await websockets.connect(ctx.server.root_ws_url, subprotocols=[sub], max_size=None,
-                                      compression=None, open_timeout=10)
-        try:
-            expect(ws.subprotocol == sub, f"offered {sub}, server chose {ws.subprotocol!r}")
-            first = await fox_recv_json(ws)
-            expect(first.get("op") == "serverInfo", f"{sub}: first message {first}")
-        finally:
-            await ws.close()
+FOXGLOVE_REQUIRED_SCHEMAS = {"foxglove.CompressedImage", "foxglove.FrameTransforms", "foxglove.PoseInFrame",
+                             "foxglove.Log"}
 
-    ws = await websockets.connect(ctx.server.root_ws_url, subprotocols=["foxglove.websocket.v1"],
-                                  max_size=None, compression=None, open_timeout=10)
+
+async def fox_connect(ctx: Context, subprotocol: str = "foxglove.websocket.v1") -> tuple[Any, dict, dict]:
+    """Connects with a Foxglove subprotocol; checks serverInfo then advertise; returns
+    (ws, serverInfo, {topic: channel})."""
+    ws = await websockets.connect(ctx.server.root_ws_url, subprotocols=[subprotocol], max_size=None,
+                                  compression=None, open_timeout=10)
     try:
-        expect(ws.subprotocol == "foxglove.websocket.v1", f"subprotocol chosen: {ws.subprotocol!r}")
+        expect(ws.subprotocol == subprotocol, f"offered {subprotocol}, server chose {ws.subprotocol!r}")
         info = await fox_recv_json(ws)
         expect(info.get("op") == "serverInfo", f"first message should be serverInfo: {json.dumps(info)[:300]}")
-        expect("json" in info.get("supportedEncodings", []), f"serverInfo.supportedEncodings: {info}")
         adv = await fox_recv_json(ws)
         expect(adv.get("op") == "advertise", f"second message should be advertise: {json.dumps(adv)[:300]}")
-        channels = {c["topic"]: c for c in adv.get("channels", [])}
+        return ws, info, {c["topic"]: c for c in adv.get("channels", [])}
+    except BaseException:
+        await ws.close()
+        raise
+
+
+async def check_foxglove_handshake(ctx: Context) -> None:
+    ws, _, _ = await fox_connect(ctx, "foxglove.sdk.v1")
+    await ws.close()
+    ws, info, channels = await fox_connect(ctx, "foxglove.websocket.v1")
+    try:
+        expect("json" in info.get("supportedEncodings", []), f"serverInfo.supportedEncodings: {info}")
         schemas = {c.get("schemaName") for c in channels.values()}
-        expect(required <= schemas, f"advertised schemas lack {sorted(required - schemas)}")
+        expect(FOXGLOVE_REQUIRED_SCHEMAS <= schemas,
+               f"advertised schemas lack {sorted(FOXGLOVE_REQUIRED_SCHEMAS - schemas)}")
         for c in channels.values():
             expect(c.get("encoding") == "json" and isinstance(c.get("id"), int),
                    f"channel without json encoding or integer id: {c}")
         expect("/tf" in channels and "/camera/left/image" in channels, f"channels: {sorted(channels)}")
+        note(f"both subprotocols; serverInfo; advertise with {len(channels)} channels: {sorted(schemas)}")
+    finally:
+        await ws.close()
+
+
+async def check_foxglove_subscribe(ctx: Context) -> None:
+    ws, _, channels = await fox_connect(ctx)
+    try:
         tf_id, image_id = channels["/tf"]["id"], channels["/camera/left/image"]["id"]
-        # Subscription ids chosen by the client, distinct from channel ids.
+        # Subscription ids are the client's, distinct from the channel ids.
         SID_TF, SID_IMAGE = 1001, 1002
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": SID_TF, "channelId": tf_id}, {"id": SID_IMAGE, "channelId": image_id}]}))
         counts, last, texts = await fox_collect(ws, 4.0)
         ctx.figures["foxglove"] = {"frames_in_4s": {str(k): v for k, v in counts.items()},
-                                   "status_messages": [t for t in texts if t.get("op") == "status"][:3]}
+                                   "texts": [t for t in texts][:3]}
         expect(counts[SID_TF] > 0 and counts[SID_IMAGE] > 0,
-               f"after subscribing to /tf (sid {SID_TF}) and /camera/left/image (sid {SID_IMAGE}): "
-               f"binary frames per sid {dict(counts)}, text messages {texts[:3]}")
+               f"no Foxglove message data within 4 s of subscribing to /tf (subscription {SID_TF}, channel "
+               f"{tf_id}) and /camera/left/image (subscription {SID_IMAGE}, channel {image_id}): binary "
+               f"frames per subscription {dict(counts)}, text messages {texts[:3]}")
         opcode, ns, payload = last[SID_TF]
         expect(opcode == 0x01, f"/tf frame opcode {opcode:#x}, expected 0x01")
         expect(abs(ns / 1e9 - time.time()) < 60, f"/tf frame timestamp {ns} ns is not wall time")
@@ -1357,22 +1425,33 @@ async def check_foxglove(ctx: Context) -> None:
         img = json.loads(payload)
         expect(img.get("format") == "jpeg", f"image format {img.get('format')!r}, expected jpeg")
         expect(base64.b64decode(img.get("data", ""))[:2] == b"\xff\xd8", "image data is not a base64 JPEG")
+        note(f"frames in 4 s: /tf {counts[SID_TF]}, image {counts[SID_IMAGE]}")
 
         await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [SID_TF, SID_IMAGE]}))
         await fox_collect(ws, 0.5)  # in flight
         counts, _, _ = await fox_collect(ws, 1.5)
         expect(sum(counts.values()) == 0, f"binary frames after unsubscribe: {dict(counts)}")
+    finally:
+        await ws.close()
 
-        await ws.send("this is not json")
+
+async def check_foxglove_malformed(ctx: Context) -> None:
+    ws, _, _ = await fox_connect(ctx)
+    try:
+        for what, message in [("text that is not JSON", "this is not json"),
+                              ("JSON without op", json.dumps({"subscriptions": []})),
+                              ("subscribe without subscriptions", json.dumps({"op": "subscribe"})),
+                              ("subscribe to an unknown channel",
+                               json.dumps({"op": "subscribe", "subscriptions": [{"id": 5, "channelId": 9999}]})),
+                              ("an unsupported op", json.dumps({"op": "no_such_op"})),
+                              ("100-deep nesting", "[" * 100 + "]" * 100)]:
+            await ws.send(message)
+            status = await fox_recv_json(ws)
+            expect(status.get("op") == "status", f"{what} should give a status op, got {status}")
+        await ws.send(os.urandom(64))
         status = await fox_recv_json(ws)
-        expect(status.get("op") == "status", f"a malformed message should give a status op: {status}")
-        await ws.send(json.dumps({"op": "subscribe"}))
-        status = await fox_recv_json(ws)
-        expect(status.get("op") == "status", f"subscribe without subscriptions should give status: {status}")
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 5, "channelId": 9999}]}))
-        status = await fox_recv_json(ws)
-        expect(status.get("op") == "status", f"an unknown channel should give status: {status}")
-        note(f"serverInfo, advertise ({len(channels)} channels), /tf and image frames, unsubscribe, status")
+        expect(status.get("op") == "status", f"a binary client message should give a status op, got {status}")
+        note("malformed, unknown op/channel, deep nesting, binary → status; connection kept")
     finally:
         await ws.close()
 
@@ -1429,7 +1508,9 @@ async def run_all(server: ServerProcess, runner: Runner, ctx: Context, clients: 
     await runner.run(f"ws: full grasp with {clients} clients + 1 stalled", check_grasp_under_load, ctx, clients,
                      timeout_s=100)
     await runner.run("ws: authentication, controller, abort", check_ws_auth_and_control, ctx)
-    await runner.run("foxglove: serverInfo, advertise, subscribe, unsubscribe, status", check_foxglove, ctx)
+    await runner.run("foxglove: subprotocols, serverInfo, advertise", check_foxglove_handshake, ctx)
+    await runner.run("foxglove: subscribe → message data; unsubscribe stops it", check_foxglove_subscribe, ctx)
+    await runner.run("foxglove: malformed messages → status", check_foxglove_malformed, ctx)
     await runner.run("server still healthy", check_still_healthy, ctx)
 
 
@@ -1479,6 +1560,7 @@ def main() -> int:
             print(json.dumps({"checks": {r["name"]: r["ok"] for r in runner.results},
                               "failed": [r["name"] for r in runner.failed],
                               "warnings": ctx.warnings,
+                              "arm_recoveries": ctx.arm_recoveries,
                               "figures": ctx.figures}), flush=True)
     if runner.failed:
         print(f"{len(runner.failed)} of {len(runner.results)} checks failed: "
