@@ -1056,6 +1056,13 @@ async def check_hostile_input(ctx: Context) -> None:
         r = await h.next_unmatched()
         expect_error(r, PARSE_ERROR, "a request with 100-deep params")
         expect_result(await h.call("status"), "status after deep nesting")
+        # The cap is 32 levels: the envelope and params objects are 2, so 30 arrays pass, 31 do not.
+        ok_doc = '{"jsonrpc":"2.0","id":78,"method":"status","params":{"a":' + "[" * 30 + "]" * 30 + "}}"
+        await h.send_raw(ok_doc)  # sent raw: its reply (id 78) arrives in `unmatched`
+        got = await h.next_unmatched()
+        expect("result" in got and got.get("id") == 78, f"a request nested 32 deep should be accepted: {got}")
+        await h.send_raw('{"jsonrpc":"2.0","id":79,"method":"status","params":{"a":' + "[" * 31 + "]" * 31 + "}}")
+        expect_error(await h.next_unmatched(), PARSE_ERROR, "a request nested 33 deep")
 
         # Binary garbage: an error, connection usable.
         await h.send_raw(os.urandom(256))
@@ -1550,7 +1557,7 @@ def main() -> int:
     finally:
         rc = server.stop()
         watchdog.cancel()
-        if server.proc is not None:
+        if server.port:  # it had started: its exit code is part of the contract
             if rc != 0:
                 print(f"[ FAIL ] server exit code on SIGTERM: {rc} (expected 0)\n--- server stderr ---\n"
                       f"{server.stderr_tail()}", flush=True)

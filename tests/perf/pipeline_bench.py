@@ -172,12 +172,14 @@ async def one_grasp(server: api.ServerProcess, controller: api.RpcClient, index:
         t_done, ev = await controller.wait_event(lambda e: e.get("type") == "task_finished", timeout_s, since)
     except api.CheckFailed as e:
         return {"index": index, "outcome": None, "error": str(e), "finished": False}
-    transitions = [[round(t - t0, 3), e.get("from"), e.get("to")] for t, e in controller.events[since:]
-                   if e.get("type") == "task_state"]
+    transitions = [[round(t - t0, 3), e.get("from"), e.get("to"), e.get("reason")]
+                   for t, e in controller.events[since:] if e.get("type") == "task_state"]
+    op_after = (await asyncio.to_thread(api.http_status, server.port))["operating_state"]
     logs = [e.get("message") for _, e in controller.events[since:] if e.get("type") == "log"]
     return {"index": index, "outcome": ev.get("outcome"), "finished_state": ev.get("state"),
             "reason": ev.get("reason"), "start_to_task_finished_s": round(t_done - t0, 3),
-            "needle_tracked_at_start": tracked, "transitions_s": transitions, "log": logs[:20],
+            "needle_tracked_at_start": tracked, "operating_state_after": op_after,
+            "transitions_s": transitions, "log": logs[:20],
             "finished": True}
 
 
