@@ -266,6 +266,7 @@ void RealtimeRunner::capture_loop() {
   std::int64_t index = 0;
   firmware_sim::InstrumentState instrument;
   firmware_sim::RenderTruth truth;
+  Timestamp scene_epoch = monotonic_now();
   while (!stop_.load(std::memory_order_relaxed)) {
     deadline += period;
     sleep_until(deadline);
@@ -274,8 +275,15 @@ void RealtimeRunner::capture_loop() {
     if (now - deadline > 5 * period) deadline = now;
     FrameSnapshot f;
     if (sim_) {
+      if (reset_scene_.exchange(false)) {
+        scene_ =
+            std::make_unique<firmware_sim::Scene>(sim_->scene_config, sim_->seed + ++scene_resets_);
+        scene_->set_instrument(instrument);
+        scene_epoch = now;
+      }
       if (instrument_.read_if_new(instrument)) scene_->set_instrument(instrument);
-      scene_->step(now);
+      // The scene's own clock starts at its creation (its scripts are written from t = 0).
+      scene_->step(now - scene_epoch);
       renderer_->render(firmware_sim::render_state(*scene_), index++, f.left, f.right, truth);
       f.capture_stamp = now;
       f.seq = seq++;
@@ -382,6 +390,7 @@ void RealtimeRunner::task_loop() {
           break;
         case CommandKind::kReset:
           reply.status = task_.reset(now);
+          if (reply.status.is_ok() && sim_) reset_scene_ = true;
           break;
         case CommandKind::kHome:
         case CommandKind::kEnable:

@@ -240,6 +240,10 @@ class RealtimeRunner {
   std::atomic<double> g2s_median_s_{0.0}, g2s_p99_s_{0.0};
   std::atomic<std::uint64_t> g2s_count_{0};
 
+  /// Set by the task thread on `reset` with a sim world: the capture thread starts a fresh
+  /// scene (the assistant holds a needle again), so that the next grasp has one to pick up.
+  std::atomic<bool> reset_scene_{false};
+  std::uint64_t scene_resets_ = 0;  // capture thread only
   std::atomic<bool> running_{false};
   std::atomic<bool> stop_{false};
   std::vector<std::thread> threads_;

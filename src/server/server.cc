@@ -163,6 +163,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     std::string method;
     Clock::time_point deadline;
     std::function<void(nlohmann::json)> http_reply;
+    bool notification = false;  // carried out, never answered
   };
   std::uint64_t next_command_id = 1;
   std::map<std::uint64_t, Pending> pending;
@@ -185,6 +186,10 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::optional<nlohmann::json> handle_rpc(const std::shared_ptr<Session>& session,
                                            bool http_authorized, std::string_view text,
                                            std::function<void(nlohmann::json)> http_reply);
+  std::optional<nlohmann::json> handle_request(const std::shared_ptr<Session>& session,
+                                               bool http_authorized, const RpcRequest& req,
+                                               std::function<void(nlohmann::json)> http_reply,
+                                               bool notification);
   void release(std::uint64_t id) {
     sessions.erase(id);
     if (controller == id) controller = 0;
@@ -277,6 +282,14 @@ class Session : public std::enable_shared_from_this<Session> {
   void close(websocket::close_code code) {
     if (closing_) return;
     closing_ = true;
+    if (writing_) {
+      // A write is stuck behind a client that does not read: a close frame would queue behind
+      // it, so drop the connection at once (the pending operations then fail and release it).
+      beast::error_code ec;
+      beast::get_lowest_layer(ws_).socket().shutdown(tcp::socket::shutdown_both, ec);
+      beast::get_lowest_layer(ws_).socket().close(ec);
+      return;
+    }
     ws_.async_close(code, [self = shared_from_this()](beast::error_code) {});
   }
 
@@ -354,7 +367,7 @@ class Session : public std::enable_shared_from_this<Session> {
     }
     const std::optional<nlohmann::json> response =
         server_->handle_rpc(shared_from_this(), false, text, nullptr);
-    if (response) send_json(*response);
+    if (response && !response->is_discarded()) send_json(*response);
   }
 
   void foxglove_hello() {
@@ -411,6 +424,12 @@ class Session : public std::enable_shared_from_this<Session> {
             continue;
           }
           fox_subscriptions[sid] = channel;
+          // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
+          subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
+          subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
+          // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
+          subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
+          subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
         }
       } else if (op == "unsubscribe") {
         for (const nlohmann::json& sid : j->at("subscriptionIds")) {
@@ -560,11 +579,16 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
           auth.rfind(bearer, 0) == 0 &&
           constant_time_equal(auth.substr(bearer.size()), server_->config.token);
       auto self = shared_from_this();
+      const auto send = [self, keep](const nlohmann::json& r) {
+        if (r.is_discarded()) {
+          self->respond_text(http::status::no_content, "", keep);
+        } else {
+          self->respond_text(http::status::ok, r.dump(), keep, "application/json");
+        }
+      };
       const std::optional<nlohmann::json> response =
-          server_->handle_rpc(nullptr, authorized, req.body(), [self, keep](nlohmann::json r) {
-            self->respond_text(http::status::ok, r.dump(), keep, "application/json");
-          });
-      if (response) respond_text(http::status::ok, response->dump(), keep, "application/json");
+          server_->handle_rpc(nullptr, authorized, req.body(), send);
+      if (response) send(*response);
       return;
     }
     if (req.method() != http::verb::get && req.method() != http::verb::head) {
@@ -643,6 +667,24 @@ std::optional<nlohmann::json> Server::Impl::handle_rpc(
     return rpc_error(e->id, e->code, e->message);
   }
   const RpcRequest& req = std::get<RpcRequest>(decoded);
+  // A notification (no id) is carried out but never answered (JSON-RPC 2.0 §4.1): the answer
+  // becomes "discarded" (WebSocket: nothing sent; HTTP: 204).
+  const bool notification = !req.id.has_value();
+  std::function<void(nlohmann::json)> reply = std::move(http_reply);
+  if (notification && reply) {
+    reply = [r = std::move(reply)](nlohmann::json) {
+      r(nlohmann::json(nlohmann::json::value_t::discarded));
+    };
+  }
+  std::optional<nlohmann::json> response =
+      handle_request(session, http_authorized, req, reply, notification);
+  if (notification && response) return nlohmann::json(nlohmann::json::value_t::discarded);
+  return response;
+}
+
+std::optional<nlohmann::json> Server::Impl::handle_request(
+    const std::shared_ptr<Session>& session, bool http_authorized, const RpcRequest& req,
+    std::function<void(nlohmann::json)> http_reply, bool notification) {
   const nlohmann::json id = req.id.value_or(nullptr);
   const std::string& m = req.method;
   const bool authorized = session ? session->authenticated : http_authorized;
@@ -682,8 +724,12 @@ std::optional<nlohmann::json> Server::Impl::handle_rpc(
     }
     if (m == "unsubscribe") {
       for (const std::string& n : names) session->subscriptions.erase(n);
-      return rpc_result(id, {{"topics", nlohmann::json(std::vector<std::string>(
-                                            session->subscriptions.size(), ""))}});
+      std::vector<std::string> remaining;
+      for (const auto& [name, sub] : session->subscriptions) {
+        (void)sub;
+        if (name.rfind("fox", 0) != 0) remaining.push_back(name);
+      }
+      return rpc_result(id, {{"topics", remaining}});
     }
     double rate = 20.0;
     if (const auto r = req.params.find("rate_hz"); r != req.params.end()) {
@@ -720,7 +766,7 @@ std::optional<nlohmann::json> Server::Impl::handle_rpc(
     ++stats.rejected;
     return rpc_error(id, kUnauthorized, m + " moves the robot: authenticate with the token first");
   }
-  if (session && controller != 0 && controller != session->id() &&
+  if (controller != 0 && (!session || controller != session->id()) &&
       c->second != pipeline::CommandKind::kAbort) {
     return rpc_error(id, kNotAllowed, "another session controls the robot (you may abort)");
   }
@@ -735,6 +781,7 @@ std::optional<nlohmann::json> Server::Impl::handle_rpc(
   p.method = m;
   p.deadline = Clock::now() + kReplyTimeout;
   p.http_reply = std::move(http_reply);
+  p.notification = notification;
   pending[command_id] = std::move(p);
   return std::nullopt;
 }
@@ -759,6 +806,7 @@ void Server::Impl::on_tick() {
 
   // Command replies.
   auto answer = [&](Pending& p, const nlohmann::json& response) {
+    if (p.notification && !p.http_reply) return;
     if (p.http_reply) {
       p.http_reply(response);
     } else if (auto s = p.session.lock()) {
@@ -957,9 +1005,10 @@ void Server::Impl::on_tick() {
   for (const auto& s : live) {
     if (s->foxglove()) {
       if (!s->due("fox", now)) continue;
+      const bool camera_due = s->due("fox_camera", now);  // once per tick for both channels
       for (const auto& [sid, channel] : s->fox_subscriptions) {
         if (channel == 5) continue;  // log: sent with the events
-        if ((channel == 1 || channel == 2) && !s->due("fox_camera", now)) continue;
+        if ((channel == 1 || channel == 2) && !camera_due) continue;
         const std::string& payload = fox_text(channel);
         std::string bytes(1 + 4 + 8, '\0');
         bytes[0] = 0x01;

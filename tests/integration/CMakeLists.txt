@@ -20,3 +20,11 @@ needlepick_add_test(NAME closed_loop_task_test
   LIBS needlepick_evaluation
   LABELS integration)
 add_dependencies(closed_loop_task_test needlepick)
+
+# The network API against a real `needlepick run` (issue 7): codes, token, Origin/Host, hostile
+# input, subscriptions, a stalled client, a grasp with 40 clients, Foxglove. Python with Debian's
+# python3-websockets; real time, so alone.
+add_test(NAME api_protocol_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/api_protocol_test.py
+    --binary $<TARGET_FILE:needlepick>)
+set_tests_properties(api_protocol_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
