@@ -24,8 +24,8 @@ void copy_text(std::array<char, 64>& out, const std::string& s) {
   out[n] = '\0';
 }
 
-/// Polling sleep of the non-real-time stages when there is nothing to do.
-constexpr auto kIdleSleep = std::chrono::microseconds(500);
+/// Polling period of the task thread (commands, perception, events).
+constexpr auto kIdleSleep = std::chrono::microseconds(200);
 
 }  // namespace
 
@@ -140,6 +140,9 @@ std::vector<std::string> RealtimeRunner::start() {
 void RealtimeRunner::stop() {
   if (!running_.load()) return;
   stop_ = true;
+  for (std::atomic<std::uint32_t>* sig : {&frames_signal_, &tracked_signal_, &perceived_signal_}) {
+    signal(*sig);
+  }
   for (std::thread& t : threads_) {
     if (t.joinable()) t.join();
   }
@@ -285,7 +288,9 @@ void RealtimeRunner::capture_loop() {
       // The scene's own clock starts at its creation (its scripts are written from t = 0).
       scene_->step(now - scene_epoch);
       renderer_->render(firmware_sim::render_state(*scene_), index++, f.left, f.right, truth);
-      f.capture_stamp = now;
+      // Stamped when the frame is delivered (after rendering), as a real camera's frame enters
+      // the pipeline when the driver hands it over (StereoFrame::capture_stamp).
+      f.capture_stamp = monotonic_now();
       f.seq = seq++;
     } else {
       Result<StereoFrame> r = source_->next(now);
@@ -301,6 +306,7 @@ void RealtimeRunner::capture_loop() {
     }
     frame_for_server_.write(f);
     frames_.try_push(std::move(f));
+    signal(frames_signal_);
     timing.end(monotonic_now());
     publish_timing(ThreadId::kCapture, timing.stats());
     (void)clock;
@@ -310,9 +316,11 @@ void RealtimeRunner::capture_loop() {
 void RealtimeRunner::tracking_loop() {
   ThreadTiming timing(0.0);
   while (!stop_.load(std::memory_order_relaxed)) {
+    const std::uint32_t seen = frames_signal_.load(std::memory_order_acquire);
+    if (stop_.load()) break;  // stop() sets stop_ before it signals: never a lost wake-up
     std::optional<FrameSnapshot> f = frames_.try_pop();
     if (!f) {
-      std::this_thread::sleep_for(kIdleSleep);
+      frames_signal_.wait(seen);  // futex wait: wakes at the next push (or stop)
       continue;
     }
     timing.begin(monotonic_now());
@@ -323,6 +331,7 @@ void RealtimeRunner::tracking_loop() {
       tracker_.step(t.frame.left, t.frame.right, t.frame.capture_stamp, t.observation);
     }
     tracked_.try_push(std::move(t));
+    signal(tracked_signal_);
     timing.end(monotonic_now());
     publish_timing(ThreadId::kTracking, timing.stats());
   }
@@ -331,9 +340,11 @@ void RealtimeRunner::tracking_loop() {
 void RealtimeRunner::estimation_loop() {
   ThreadTiming timing(0.0);
   while (!stop_.load(std::memory_order_relaxed)) {
+    const std::uint32_t seen = tracked_signal_.load(std::memory_order_acquire);
+    if (stop_.load()) break;  // stop() sets stop_ before it signals: never a lost wake-up
     std::optional<TrackedFrame> t = tracked_.try_pop();
     if (!t) {
-      std::this_thread::sleep_for(kIdleSleep);
+      tracked_signal_.wait(seen);
       continue;
     }
     timing.begin(monotonic_now());
@@ -353,6 +364,7 @@ void RealtimeRunner::estimation_loop() {
     snap.output = out;
     perception_for_server_.write(snap);
     perceived_.try_push(std::move(p));
+    signal(perceived_signal_);
     timing.end(monotonic_now());
     publish_timing(ThreadId::kEstimation, timing.stats());
   }
@@ -439,7 +451,8 @@ void RealtimeRunner::task_loop() {
       in.perception = latest ? &latest->output : nullptr;
       in.tool = fresh ? &tool : nullptr;
       if (std::optional<control::JointTarget> target = task_.step(in)) {
-        target->source_stamp = latest ? latest->output.capture_stamp : Timestamp{0};
+        // Only a step on a fresh frame is a glass-to-servo path (an idle step reuses an old one).
+        target->source_stamp = fresh ? latest->output.capture_stamp : Timestamp{0};
         target_.write(*target);
       }
       TaskSnapshot snap;

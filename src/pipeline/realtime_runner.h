@@ -221,6 +221,12 @@ class RealtimeRunner {
   control::JointController joints_;
 
   // Hand-offs.
+  /// Wake-ups of the consumers (C++20 atomic wait/notify, a futex: no lock, no polling).
+  static void signal(std::atomic<std::uint32_t>& s) {
+    s.fetch_add(1, std::memory_order_release);
+    s.notify_all();
+  }
+  std::atomic<std::uint32_t> frames_signal_{0}, tracked_signal_{0}, perceived_signal_{0};
   SpscQueue<FrameSnapshot> frames_{2};
   SpscQueue<TrackedFrame> tracked_{2};
   SpscQueue<PerceivedFrame> perceived_{2};
