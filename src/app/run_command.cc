@@ -103,7 +103,7 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
 
 namespace {
 nlohmann::json run(const std::vector<std::string>& raw) {
-  const Arguments args(raw, {"config", "listen", "token", "task", "vision"});
+  const Arguments args(raw, {"config", "listen", "token", "task", "vision"}, {"check"});
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
@@ -123,6 +123,28 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     throw usage_error("--listen port must be 0..65535, got '" + listen.substr(colon + 1) + "'");
   }
 
+  if (args.has("check")) {
+    // Validate every file a run would load, start nothing.
+    const PsmModel model(load_psm_kinematics(cfg.kinematics_file));
+    const StereoRig rig =
+        StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
+    const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
+    const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
+    (void)load_vision_config(
+        args.optional("vision").value_or(default_vision_config_path().string()));
+    (void)control::load_task_config(
+        args.optional("task").value_or(control::default_task_config_path().string()));
+    return {{"ok", true},
+            {"config", config_path.string()},
+            {"robot", model.config().name},
+            {"backend", cfg.robot_io.backend},
+            {"listen", listen},
+            {"calibration",
+             {{"stereo", cfg.stereo_file.string()},
+              {"baseline_m", rig.baseline_m()},
+              {"X_EW", to_row_major(X_EW)},
+              {"X_RW", to_row_major(X_RW)}}}};
+  }
   pipeline::PipelineConfig pc;
   pc.control_realtime.fifo_priority = cfg.control_fifo_priority;
   pc.control_realtime.cpu = cfg.control_cpu;
@@ -239,10 +261,11 @@ nlohmann::json health(const std::vector<std::string>& raw) {
 std::vector<Subcommand> run_commands() {
   return {{"run",
            "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN] [--task FILE] "
-           "[--vision FILE]",
+           "[--vision FILE] [--check]",
            "Start the controller (simulated robot by default): the real-time pipeline and the "
            "HTTP/WebSocket API with the status page. Prints one JSON line with the URL (token in "
-           "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0.",
+           "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0. --check only "
+           "validates the configuration and calibration files and exits.",
            run},
           {"health", "needlepick health [--listen HOST:PORT] [--timeout MS]",
            "Checks that a controller answers GET /healthz (exit 0) — the container's "

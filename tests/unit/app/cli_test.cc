@@ -114,9 +114,10 @@ TEST_CASE("--help works everywhere", "[app][cli]") {
 }
 
 TEST_CASE("run validates its configuration", "[app][cli]") {
-  const Run ok = run("run");
-  CHECK(ok.exit_code == 0);
-  CHECK(ok.json().contains("demo"));
+  // (Serving is covered by tests/integration/run_backends_test.cc: run is long-running.)
+  const Run bad_listen = run("run --listen nowhere");
+  CHECK(bad_listen.exit_code == 2);
+  CHECK(bad_listen.json()["error"]["code"] == "usage");
   const Run bad = run("run --config /nonexistent/system.json");
   CHECK(bad.exit_code == 1);
   CHECK(bad.json()["error"]["code"] == "config");
@@ -179,7 +180,7 @@ TEST_CASE("run refuses missing, corrupt or mismatched calibration naming file an
   const auto path = dir / "system.json";
   auto run_with = [&](const nlohmann::json& c) {
     std::ofstream(path) << c.dump();
-    return run("run --config " + path.string());
+    return run("run --check --config " + path.string());
   };
   SECTION("the shipped calibration loads") {
     const Run r = run_with(cfg);
