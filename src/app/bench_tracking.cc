@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "core/frames.h"
+#include "core/statistics.h"
 #include "core/time.h"
 #include "firmware_sim/assistant_motion.h"
 #include "firmware_sim/render_config.h"
@@ -51,23 +52,6 @@ double seconds_between(SteadyTime::time_point a, SteadyTime::time_point b) {
 
 // ---------------------------------------------------------------------------------------------
 // Statistics.
-
-/// Linear interpolation between closest ranks (numpy's default), on a sorted copy.
-double percentile(std::vector<double> v, double q) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const double pos = q * static_cast<double>(v.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const std::size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
-}
-
-double mean_of(const std::vector<double>& v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  double s = 0.0;
-  for (double x : v) s += x;
-  return s / static_cast<double>(v.size());
-}
 
 /// {"count","mean","median","p95","p99","max"} of `v` times `scale` (null when empty: nlohmann
 /// writes NaN as null, which says "no data" rather than inventing a number).

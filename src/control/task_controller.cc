@@ -227,6 +227,21 @@ std::optional<JointTarget> TaskController::target_for_tip(Timestamp now,
   return make_target(now, ik->joints, jaw_rad, horizon_s);
 }
 
+std::optional<JointTarget> TaskController::target_on_line(Timestamp now, double jaw_rad) {
+  // The jaw tip one frame ahead on the straight line, orientation held, in kinematic
+  // coordinates (the line was laid out there).
+  Pose X_RK = Pose::Identity();
+  X_RK.linear() = R_hold_;
+  X_RK.translation() = line_traj_.position(now + from_seconds(frame_period_s_));
+  X_RK.translate(Vector3(0.0, 0.0, -model_.config().jaw_tip_offset_m));
+  const Result<IkSolution> ik = model_.inverse(X_RK, q_last_target_);
+  if (!ik) {
+    event(now, "ik_failed", ik.status().message());
+    return std::nullopt;
+  }
+  return make_target(now, ik->joints, jaw_rad, frame_period_s_);
+}
+
 Pose TaskController::plan_frame_needle(const Pose& X_RN) const {
   // Plan in kinematic coordinates: the needle as the kinematics would have to reach it.
   Pose X = X_RN;
@@ -449,16 +464,7 @@ std::optional<JointTarget> TaskController::step_approaching(const TaskInput& in,
         return make_target(now, q_last_target_, config_.grasp.jaw_closed_rad,
                            config_.motion.jaw_close_s);
       }
-      Pose X_RK = Pose::Identity();
-      X_RK.linear() = R_hold_;
-      X_RK.translation() = line_traj_.position(now + from_seconds(period));
-      X_RK.translate(Vector3(0.0, 0.0, -model_.config().jaw_tip_offset_m));
-      const Result<IkSolution> ik = model_.inverse(X_RK, q_last_target_);
-      if (!ik) {
-        event(now, "ik_failed", ik.status().message());
-        return std::nullopt;
-      }
-      return make_target(now, ik->joints, config_.grasp.jaw_open_rad, period);
+      return target_on_line(now, config_.grasp.jaw_open_rad);
     }
     default:
       return std::nullopt;
@@ -486,16 +492,7 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
     }
     case TaskPhase::kLift: {
       if (!line_traj_.finished(now - from_seconds(kSettle_s))) {
-        Pose X_RK = Pose::Identity();
-        X_RK.linear() = R_hold_;
-        X_RK.translation() = line_traj_.position(now + from_seconds(period));
-        X_RK.translate(Vector3(0.0, 0.0, -model_.config().jaw_tip_offset_m));
-        const Result<IkSolution> ik = model_.inverse(X_RK, q_last_target_);
-        if (!ik) {
-          event(now, "ik_failed", ik.status().message());
-          return std::nullopt;
-        }
-        return make_target(now, ik->joints, config_.grasp.jaw_closed_rad, period);
+        return target_on_line(now, config_.grasp.jaw_closed_rad);
       }
       telemetry_.phase = TaskPhase::kVerify;
       phase_started_ = now;

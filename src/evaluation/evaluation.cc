@@ -6,6 +6,7 @@
 #include <memory>
 #include <mutex>
 
+#include "core/statistics.h"
 #include "pipeline/parallel_for.h"
 
 namespace needlepick::evaluation {
@@ -15,33 +16,17 @@ nlohmann::json number_or_null(double v) {
   return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
 
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const double pos = q * static_cast<double>(v.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const std::size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
-}
-
-double mean_of(const std::vector<double>& v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  double s = 0.0;
-  for (double x : v) s += x;
-  return s / static_cast<double>(v.size());
-}
-
 nlohmann::json stats(const std::vector<double>& v, double scale) {
   std::vector<double> s;
   s.reserve(v.size());
   for (double x : v) s.push_back(x * scale);
   return {{"count", s.size()},
           {"mean", number_or_null(mean_of(s))},
-          {"median", number_or_null(quantile(s, 0.5))},
-          {"p25", number_or_null(quantile(s, 0.25))},
-          {"p75", number_or_null(quantile(s, 0.75))},
-          {"min", number_or_null(quantile(s, 0.0))},
-          {"max", number_or_null(quantile(s, 1.0))}};
+          {"median", number_or_null(percentile(s, 0.5))},
+          {"p25", number_or_null(percentile(s, 0.25))},
+          {"p75", number_or_null(percentile(s, 0.75))},
+          {"min", number_or_null(percentile(s, 0.0))},
+          {"max", number_or_null(percentile(s, 1.0))}};
 }
 
 nlohmann::json optional_mm(const std::optional<double>& v, double scale = 1e3) {

@@ -12,12 +12,6 @@
 namespace needlepick::pipeline {
 namespace {
 
-/// CLOCK_MONOTONIC as a Clock (what every pipeline thread stamps with).
-class MonotonicClock final : public Clock {
- public:
-  Timestamp now() const noexcept override { return monotonic_now(); }
-};
-
 void copy_text(std::array<char, 64>& out, const std::string& s) {
   const std::size_t n = std::min(s.size(), out.size() - 1);
   std::memcpy(out.data(), s.data(), n);
@@ -263,7 +257,6 @@ void RealtimeRunner::capture_loop() {
   const double rate = sim_ ? sim_->frame_rate_hz : 25.0;
   const Duration period = from_seconds(1.0 / rate);
   ThreadTiming timing(to_seconds(period));
-  MonotonicClock clock;
   Timestamp deadline = monotonic_now();
   std::uint64_t seq = 0;
   std::int64_t index = 0;
@@ -309,7 +302,6 @@ void RealtimeRunner::capture_loop() {
     signal(frames_signal_);
     timing.end(monotonic_now());
     publish_timing(ThreadId::kCapture, timing.stats());
-    (void)clock;
   }
 }
 
