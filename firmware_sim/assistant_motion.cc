@@ -77,6 +77,9 @@ void validate(const AssistantMotionConfig& c) {
     if (!(w.hold_min_s >= 0.0 && w.hold_max_s >= w.hold_min_s)) {
       throw std::invalid_argument("waypoint holds need 0 <= hold_min_s <= hold_max_s");
     }
+    if (w.first_hold_min_s >= 0.0 && !(w.first_hold_max_s >= w.first_hold_min_s)) {
+      throw std::invalid_argument("waypoint first hold needs first_hold_min_s <= first_hold_max_s");
+    }
     if (!(w.initial_hold_s >= 0.0)) {
       throw std::invalid_argument("waypoint initial_hold_s must be >= 0");
     }
@@ -234,7 +237,9 @@ void AssistantMotion::extend_to(double t_s) {
     const double duration =
         std::max({w.min_move_s, distance / w.speed_m_s, angle / w.angular_speed_rad_s});
     append(to, duration, true);
-    const double hold = uniform(w.hold_min_s, w.hold_max_s);
+    const bool first = transitions_++ == 0 && w.first_hold_min_s >= 0.0;
+    const double hold = first ? uniform(w.first_hold_min_s, w.first_hold_max_s)
+                              : uniform(w.hold_min_s, w.hold_max_s);
     // A zero-length hold would leave an empty segment; the next transition then starts at once.
     if (hold > 0.0) append(to, hold, false);
   }

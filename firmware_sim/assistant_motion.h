@@ -57,6 +57,11 @@ struct WaypointConfig {
   /// Unit: s. Defaults 2 and 6.
   double hold_min_s = 2.0;
   double hold_max_s = 6.0;
+  /// When set (min >= 0), the first waypoint is held for a uniformly random time in
+  /// [first_hold_min_s, first_hold_max_s] instead (the evaluation's `needle_moves` fault: the
+  /// assistant moves the needle again soon after it came to rest). Unit: s. Default unset (-1).
+  double first_hold_min_s = -1.0;
+  double first_hold_max_s = -1.0;
   /// Time at the nominal pose before the first transition. Unit: s. Default 1.
   double initial_hold_s = 1.0;
   /// Bound of the random tilt of the needle plane away from the nominal one. Unit: rad.
@@ -174,6 +179,7 @@ class AssistantMotion {
   Tremor tremor_;
   std::mt19937_64 rng_;
   std::vector<Segment> segments_;
+  int transitions_ = 0;
 };
 
 }  // namespace needlepick::firmware_sim

@@ -152,6 +152,14 @@ WaypointConfig parse_waypoints(ConfigReader& r) {
     c.hold_min_s = hold[0];
     c.hold_max_s = hold[1];
   }
+  if (r.has("first_hold_s")) {
+    const auto hold = r.fixed_numbers<2>("first_hold_s");
+    if (!(hold[0] >= 0.0 && hold[1] >= hold[0] && hold[1] <= 1e6)) {
+      r.fail("first_hold_s", "must be [min, max] with 0 <= min <= max");
+    }
+    c.first_hold_min_s = hold[0];
+    c.first_hold_max_s = hold[1];
+  }
   c.initial_hold_s = r.number("initial_hold_s", c.initial_hold_s, 0.0, 1e6);
   c.max_tilt_rad = r.number("max_tilt_deg", c.max_tilt_rad / kDegToRad, 0.0, 90.0) * kDegToRad;
   c.max_in_plane_rad =

@@ -20,7 +20,8 @@ namespace {
 
 nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
   const Arguments args(
-      raw, {"trials", "seed", "config", "out", "jobs", "task", "vision", "scene", "camera"},
+      raw,
+      {"trials", "seed", "config", "out", "jobs", "task", "vision", "scene", "camera", "faults"},
       {"no-compare"});
   evaluation::EvaluationOptions options;
   options.trials = static_cast<int>(args.integer("trials", options.trials, 1, 100000));
@@ -28,6 +29,13 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
       static_cast<std::uint64_t>(args.integer("seed", 1, 0, std::numeric_limits<long long>::max()));
   options.jobs = static_cast<int>(args.integer("jobs", 1, 1, 64));
   options.compare_tool_loop_off = !args.has("no-compare");
+  if (const auto faults = args.optional("faults")) {
+    try {
+      options.faults = evaluation::parse_fault_list(*faults);
+    } catch (const std::invalid_argument& e) {
+      throw usage_error(std::string("--faults: ") + e.what());
+    }
+  }
 
   const SystemConfig cfg =
       load_system_config(args.optional("config").value_or(default_system_config_path().string()));
@@ -52,8 +60,13 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
   const evaluation::TrialSetup setup = evaluation::load_trial_setup(paths);
 
   std::cerr << "evaluate: " << options.trials << " trials, seed " << options.seed << ", "
-            << options.jobs << " job(s), tool loop on"
-            << (options.compare_tool_loop_off ? " then off" : "") << "\n";
+            << options.jobs << " job(s)"
+            << ", tool loop on" << (options.compare_tool_loop_off ? " then off" : "");
+  if (!options.faults.empty()) {
+    std::cerr << ", faults";
+    for (evaluation::FaultKind k : options.faults) std::cerr << " " << fault_kind_name(k);
+  }
+  std::cerr << "\n";
   const auto wall_start = std::chrono::steady_clock::now();
   const evaluation::Progress progress = [](const char* mode, int done, int of,
                                            const std::vector<evaluation::TrialResult>& so_far) {
@@ -63,7 +76,10 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
       ready += r.suture_ready ? 1 : 0;
     }
     const evaluation::TrialResult& last = so_far.back();
-    std::cerr << "evaluate [tool loop " << mode << "] trial " << done << "/" << of << ": #"
+    const std::string label = std::string(mode) == "on" || std::string(mode) == "off"
+                                  ? "tool loop " + std::string(mode)
+                                  : "fault " + std::string(mode);
+    std::cerr << "evaluate [" << label << "] trial " << done << "/" << of << ": #"
               << last.trial << " " << last.outcome << " (" << last.reason << ")"
               << ", grasped " << grasped << "/" << done << ", suture-ready " << ready << "/" << done
               << "\n";
@@ -85,10 +101,13 @@ std::vector<Subcommand> evaluate_commands() {
   return {
       {"evaluate",
        "needlepick evaluate [--trials N] [--seed S] [--config FILE] [--out DIR] [--jobs N] "
-       "[--no-compare] [--task FILE] [--vision FILE] [--scene FILE] [--camera FILE]",
+       "[--no-compare] [--faults LIST|all] [--task FILE] [--vision FILE] "
+       "[--scene FILE] [--camera FILE]",
        "The paper's protocol in lock-step simulation: per trial the assistant moves the needle "
        "to a random pose and holds it; the tool follows, approaches, grasps and returns. Runs "
-       "every trial with the tool loop on and (unless --no-compare) off; prints the aggregate "
+       "every trial with the tool loop on and (unless --no-compare) off; --faults runs N more "
+       "trials per fault kind (occlusion, marker_lost, frame_drop, freeze, latency, desync, "
+       "kinematic_bias, needle_moves) and reports them under \"faults\"; prints the aggregate "
        "and per-trial results; --out DIR writes report.md, report.json and SVG plots. Progress "
        "on stderr. Defaults: 40 trials, seed 1, the simulated system config, 1 job.",
        evaluate_command},

@@ -159,6 +159,7 @@ TaskConfig load_task_config(const std::filesystem::path& path) {
     t.filter_gain = r.number("filter_gain", t.filter_gain, 1e-3, 1.0);
     t.max_correction_m = r.number("max_correction_m", t.max_correction_m, 1e-4, 0.05);
     t.max_age_s = r.number("max_age_s", t.max_age_s, 1e-3, 10.0);
+    t.max_frame_age_s = r.number("max_frame_age_s", t.max_frame_age_s, 1e-3, 5.0);
     t.jaw_length_m = r.number("jaw_length_m", t.jaw_length_m, 0.001, 0.05);
     r.finish();
   }

@@ -101,6 +101,10 @@ struct ToolLoopConfig {
   double max_correction_m = 0.012;
   /// A correction older than this is not used. Unit: s. Default 1.0.
   double max_age_s = 1.0;
+  /// Tool observations from an image older than this are ignored: the band is compared with the
+  /// joints measured now, so a late image of a moving tool would read as a position error.
+  /// Unit: s. Default 0.06.
+  double max_frame_age_s = 0.06;
   /// Length of the jaws, hinge to tip: the band's centre is halfway between the wrist-pitch
   /// point and the hinge. Unit: m. Default 0.010 (Large Needle Driver).
   double jaw_length_m = 0.010;

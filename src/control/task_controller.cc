@@ -13,8 +13,9 @@ constexpr double kLineAcceleration_m_s2 = 0.3;
 constexpr double kSettle_s = 0.06;
 /// The needle counts as lifted with the tool when it rose by this fraction of the lift.
 constexpr double kVerifyFraction = 0.5;
-/// How long to wait for a view of the needle after the lift. Unit: s.
-constexpr double kVerifyTimeout_s = 0.6;
+/// Without any view of the needle after the lift, wait this long for one (an occlusion of up
+/// to a second, then re-acquisition) before giving up holding. Unit: s.
+constexpr double kVerifyNoViewTimeout_s = 2.5;
 /// Consecutive frames that must show the needle away from where the grasp was planned.
 constexpr int kMovedFrames = 3;
 /// Grasp attempts before giving up (ABORTED).
@@ -176,6 +177,10 @@ void TaskController::update_tool_correction(const TaskInput& in, const JointPosi
     delta_valid_ = false;
   }
   if (in.tool == nullptr || !in.tool->found || !in.tool->p_E.allFinite()) return;
+  if (in.perception == nullptr ||
+      to_seconds(in.now - in.perception->capture_stamp) > config_.tool_loop.max_frame_age_s) {
+    return;
+  }
   const Vector3 measured = (X_RE_ * in.tool->p_E) - tool_band_R(q);
   if (!measured.allFinite() || measured.norm() > config_.tool_loop.max_correction_m) return;
   if (!delta_valid_) {
@@ -453,6 +458,7 @@ std::optional<JointTarget> TaskController::step_approaching(const TaskInput& in,
         telemetry_.phase = TaskPhase::kClose;
         telemetry_.grasp_closed_at = now;
         needle_mid_at_grasp_R_ = needle_mid_at_plan_R_;
+        plan_needle_R_ = plan.X_RN;
         marker_seen_at_grasp_ = {};
         if (in.perception != nullptr) {
           for (std::size_t i = 0; i < kMarkerCount; ++i) {
@@ -499,7 +505,8 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
       [[fallthrough]];
     }
     case TaskPhase::kVerify: {
-      // The needle must have risen with the jaws: any marker seen now and at the grasp.
+      // The needle must have risen with the jaws: any marker seen now, compared with where it
+      // was at the closure (or, if it was hidden then, where the plan's needle pose put it).
       bool decided = false;
       bool lifted = false;
       if (in.perception != nullptr &&
@@ -507,13 +514,18 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
           in.perception->capture_stamp >= phase_started_) {
         for (std::size_t i = 0; i < kMarkerCount; ++i) {
           const Marker3d& m = in.perception->markers_E[i];
-          if (!m.valid || !marker_seen_at_grasp_[i]) continue;
-          const double rise = (X_RE_ * m.p_E - markers_at_grasp_R_[i]).dot(up_R_);
+          if (!m.valid) continue;
+          const Vector3 before =
+              marker_seen_at_grasp_[i]
+                  ? markers_at_grasp_R_[i]
+                  : Vector3(plan_needle_R_ * needle_.marker_N(static_cast<MarkerId>(i)));
+          const double rise = (X_RE_ * m.p_E - before).dot(up_R_);
           decided = true;
           lifted = lifted || rise >= kVerifyFraction * config_.motion.lift_m;
         }
       }
-      if (!decided && to_seconds(now - phase_started_) < kVerifyTimeout_s) return std::nullopt;
+      const double waited_s = to_seconds(now - phase_started_);
+      if (!decided && waited_s < kVerifyNoViewTimeout_s) return std::nullopt;
       if (lifted || config_.motion.lift_m == 0.0) {
         event(now, "grasp_verified");
         transition(now, TaskState::kReturning, "grasp_verified");
@@ -523,9 +535,15 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
         return make_target(now, joint_traj_.position(now + from_seconds(period)),
                            config_.grasp.jaw_closed_rad, period);
       }
-      event(now, "grasp_not_verified",
-            decided ? "the needle did not rise with the jaws"
-                    : "no view of the needle after the lift");
+      if (!decided) {
+        // Never open jaws that may hold the needle without having seen that they do not: with
+        // no view at all (the needle hidden), give up holding it.
+        event(now, "grasp_not_verified", "no view of the needle after the lift");
+        transition(now, TaskState::kAborted, "grasp_unverified");
+        hold_sent_ = true;
+        return make_target(now, q_last_target_, config_.grasp.jaw_closed_rad, period);
+      }
+      event(now, "grasp_not_verified", "the needle did not rise with the jaws");
       if (telemetry_.grasp_attempts >= kMaxGraspAttempts) {
         transition(now, TaskState::kAborted, "grasp_failed");
         return make_target(now, q_last_target_, config_.grasp.jaw_open_rad, period);

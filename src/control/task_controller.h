@@ -189,6 +189,8 @@ class TaskController {
   int moved_frames_ = 0;
   Timestamp moved_check_stamp_{-1};
   Vector3 needle_mid_at_grasp_R_ = Vector3::Zero();
+  // The needle pose the grasp was planned for (true coordinates), the verification's fallback.
+  Pose plan_needle_R_ = Pose::Identity();
   std::array<Vector3, kMarkerCount> markers_at_grasp_R_{};
   std::array<bool, kMarkerCount> marker_seen_at_grasp_{};
   JointPositions q_last_target_;

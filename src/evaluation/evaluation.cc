@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <memory>
 #include <mutex>
 
@@ -74,7 +75,53 @@ nlohmann::json trial_json(const TrialResult& r) {
            optional_mm(r.plan_needle_normal_error_rad, 180.0 / 3.14159265358979323846)},
           {"plan_needle_x_error_deg",
            optional_mm(r.plan_needle_x_error_rad, 180.0 / 3.14159265358979323846)},
-          {"frames", r.frames}};
+          {"frames", r.frames},
+          {"fault", r.fault},
+          {"fault_schedule", r.fault_schedule},
+          {"camera_faults",
+           {{"frames_in", r.camera_faults.frames_in},
+            {"delivered", r.camera_faults.delivered},
+            {"dropped", r.camera_faults.dropped},
+            {"frozen", r.camera_faults.frozen},
+            {"delayed", r.camera_faults.delayed},
+            {"desynced", r.camera_faults.desynced},
+            {"occluded", r.camera_faults.occluded}}},
+          {"frames_refused", r.frames_refused},
+          {"frames_repaired", r.frames_repaired},
+          {"held_safely", r.held_safely},
+          {"hold_drift_mm", optional_mm(r.hold_drift_m)}};
+}
+
+nlohmann::json fault_aggregate(const std::vector<TrialResult>& results, FaultKind kind) {
+  const bool recoverable = fault_is_recoverable(kind);
+  int grasped = 0, ready = 0, held = 0, met = 0;
+  std::uint64_t unsafe = 0;
+  std::map<std::string, int> reasons;
+  std::vector<double> task_time, drift;
+  nlohmann::json trials = nlohmann::json::array();
+  for (const TrialResult& r : results) {
+    grasped += r.grasped ? 1 : 0;
+    ready += r.suture_ready ? 1 : 0;
+    held += r.held_safely ? 1 : 0;
+    unsafe += r.unsafe_events;
+    ++reasons[r.reason.empty() ? std::string("none") : r.reason];
+    const bool did = recoverable ? r.grasped : (r.grasped || r.held_safely);
+    if (did && r.unsafe_events == 0) ++met;
+    if (r.task_time_s) task_time.push_back(*r.task_time_s);
+    if (r.hold_drift_m) drift.push_back(*r.hold_drift_m);
+    trials.push_back(trial_json(r));
+  }
+  return {{"trials", results.size()},
+          {"required", recoverable ? "grasp" : "grasp_or_hold"},
+          {"grasped", grasped},
+          {"suture_ready", ready},
+          {"held_safely", held},
+          {"unsafe_events", unsafe},
+          {"met", met},
+          {"reasons", reasons},
+          {"task_time_s", stats(task_time, 1.0)},
+          {"hold_drift_mm", stats(drift, 1e3)},
+          {"trial_results", trials}};
 }
 
 nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop) {
@@ -123,7 +170,9 @@ nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop
 nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& options,
                         const Progress& progress) {
   const auto n = static_cast<std::size_t>(std::max(options.trials, 0));
-  auto run_mode = [&](bool tool_loop) {
+  auto run_mode = [&](bool tool_loop, FaultKind fault) {
+    const std::string mode =
+        fault != FaultKind::kNone ? std::string(fault_kind_name(fault)) : tool_loop ? "on" : "off";
     std::vector<TrialResult> results(n);
     std::vector<TrialResult> done;
     std::mutex mutex;
@@ -133,18 +182,27 @@ nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& option
         [&](std::size_t) { return std::make_unique<TrialRunner>(setup); },
         [&](TrialRunner& runner, std::size_t i) {
           const int trial = static_cast<int>(i);
-          TrialResult r = runner.run(trial, trial_seed(options.seed, trial), tool_loop);
+          TrialResult r = runner.run(trial, trial_seed(options.seed, trial), tool_loop, fault);
           const std::lock_guard<std::mutex> lock(mutex);
           results[i] = r;
           done.push_back(r);
           ++finished;
-          if (progress) progress(tool_loop ? "on" : "off", finished, static_cast<int>(n), done);
+          if (progress) progress(mode.c_str(), finished, static_cast<int>(n), done);
         });
     return results;
   };
-  nlohmann::json out = aggregate(run_mode(true), true);
+  nlohmann::json out = aggregate(run_mode(true, FaultKind::kNone), true);
   out["seed"] = options.seed;
-  if (options.compare_tool_loop_off) out["tool_loop_off"] = aggregate(run_mode(false), false);
+  if (options.compare_tool_loop_off) {
+    out["tool_loop_off"] = aggregate(run_mode(false, FaultKind::kNone), false);
+  }
+  if (!options.faults.empty()) {
+    nlohmann::json faults = nlohmann::json::object();
+    for (FaultKind kind : options.faults) {
+      faults[std::string(fault_kind_name(kind))] = fault_aggregate(run_mode(true, kind), kind);
+    }
+    out["faults"] = std::move(faults);
+  }
   out["paper"] = {{"trials", 40},
                   {"grasped", 32},
                   {"missed_near", 3},

@@ -19,6 +19,9 @@ struct EvaluationOptions {
   int jobs = 1;
   /// Also run every trial with the tool loop off.
   bool compare_tool_loop_off = true;
+  /// Fault campaign (`--faults`): every kind runs `trials` more trials (tool loop on, the same
+  /// seeds as the clean trials), reported under "faults".
+  std::vector<FaultKind> faults;
 };
 
 /// Seed of trial i for the evaluation seed (SplitMix64 of seed·N + i: independent streams).
@@ -27,8 +30,14 @@ std::uint64_t trial_seed(std::uint64_t seed, int trial);
 /// Aggregate of one mode's trials (the top-level keys of DESIGN B2).
 nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop);
 nlohmann::json trial_json(const TrialResult& r);
+/// Summary of one fault kind's trials: {"trials","grasped","suture_ready","held_safely",
+/// "unsafe_events","reasons":{reason: count},"required","met",…}. `required` is "grasp" for
+/// the recoverable faults and "grasp_or_hold" otherwise; `met` counts trials that did what was
+/// required with no unsafe event.
+nlohmann::json fault_aggregate(const std::vector<TrialResult>& results, FaultKind kind);
 
-/// Progress callback: (mode "on"/"off", trials finished, of, results so far in that mode).
+/// Progress callback: (mode "on"/"off"/fault name, trials finished, of, results so far in that
+/// mode).
 using Progress = std::function<void(const char*, int, int, const std::vector<TrialResult>&)>;
 
 /// Runs everything; returns the results object (without wall_time_s, which the caller adds).

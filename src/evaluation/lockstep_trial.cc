@@ -13,6 +13,7 @@
 #include "robot_io/sim_robot_io.h"
 #include "vision/perception.h"
 #include "vision/tool_marker_observer.h"
+#include "vision/stereo_resync.h"
 #include "vision/triangulator.h"
 
 namespace needlepick::evaluation {
@@ -27,6 +28,19 @@ constexpr double kBringupS = 3.0;
 constexpr double kWarmupS = 0.4;
 /// The assistant's transition to the trial's pose begins this long after the start.
 constexpr double kMoveDelayS = 0.2;
+/// Camera fault episodes begin within this window after the start command (the needle's
+/// transition, the following and the approach). Unit: s.
+constexpr double kFaultWindowBeginS = 0.2;
+constexpr double kFaultWindowEndS = 3.5;
+/// needle_moves: the first pose is held this long before the assistant moves again. Unit: s.
+constexpr double kMoveAgainMinS = 0.7;
+constexpr double kMoveAgainMaxS = 1.5;
+/// kinematic_bias: the arm's kinematic error model scaled by this.
+constexpr double kBiasScale = 3.0;
+/// After ABORTED/FAULT the arm must stay still: watched for this long after a settling time.
+constexpr double kHoldSettleS = 0.2;
+constexpr double kHoldWatchS = 1.0;
+constexpr double kHoldStillM = 0.0005;
 
 }  // namespace
 
@@ -74,7 +88,7 @@ struct TrialRunner::Impl {
 TrialRunner::TrialRunner(const TrialSetup& setup) : impl_(std::make_unique<Impl>(setup)) {}
 TrialRunner::~TrialRunner() = default;
 
-TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
+TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, FaultKind fault) {
   Impl& m = *impl_;
   const TrialSetup& setup = m.setup;
   TrialResult result;
@@ -89,13 +103,23 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
   motion.waypoints.initial_hold_s = kBringupS + kWarmupS + kMoveDelayS;
   motion.waypoints.hold_min_s = 1000.0;
   motion.waypoints.hold_max_s = 1000.0;
+  if (fault == FaultKind::kNeedleMoves) {
+    motion.waypoints.first_hold_min_s = kMoveAgainMinS;
+    motion.waypoints.first_hold_max_s = kMoveAgainMaxS;
+  }
   firmware_sim::Scene scene(scene_config, seed);
 
-  SimRobotIoConfig io_config;
-  io_config.config_file = setup.firmware_file;
-  io_config.seed = seed ^ 0x9e3779b97f4a7c15ULL;
-  const std::unique_ptr<SimRobotIo> io = make_sim_robot_io(io_config);
+  firmware_sim::FirmwareSimConfig firmware = setup.firmware;
+  if (fault == FaultKind::kKinematicBias) {
+    firmware_sim::KinematicErrorConfig& e = firmware.arm.kinematic_error;
+    e.enabled = true;
+    for (double& std_rad : e.joint_offset_std) std_rad *= kBiasScale;
+    e.insertion_scale_std *= kBiasScale;
+  }
+  const std::unique_ptr<SimRobotIo> io =
+      make_sim_robot_io(firmware, setup.firmware_file, seed ^ 0x9e3779b97f4a7c15ULL);
   firmware_sim::SimulatedPsm& arm = io->arm();
+  result.fault = std::string(fault_kind_name(fault));
 
   control::TaskConfig task_config = setup.task;
   task_config.tool_loop.enabled = tool_loop;
@@ -107,7 +131,15 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
   const Duration frame_period = from_seconds(1.0 / setup.camera.frame_rate_hz);
   const Timestamp t_start = from_seconds(kBringupS + kWarmupS);
   const Timestamp t_perception = from_seconds(kBringupS);
-  const Timestamp t_end = t_start + from_seconds(setup.trial_timeout_s);
+  // A trial that cannot grasp (marker_lost) must run into the task's own timeout.
+  const double timeout_s = fault == FaultKind::kNone
+                               ? setup.trial_timeout_s
+                               : std::max(setup.trial_timeout_s, task_config.safety.task_timeout_s + 1.0);
+  const Timestamp t_end = t_start + from_seconds(timeout_s);
+  CameraFaults camera_faults(fault, seed, t_start + from_seconds(kFaultWindowBeginS),
+                             t_start + from_seconds(kFaultWindowEndS), frame_period);
+  if (fault != FaultKind::kNone) result.fault_schedule = camera_faults.describe(t_start);
+  StereoResync resync;
 
   // Bring-up: enable, home, then move to the task home.
   (void)io->configure();
@@ -175,10 +207,26 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
       frame.left_index = frame.right_index = frame_index;
       frame.left_source_stamp = frame.right_source_stamp = now;
       ++frame_index;
-      Result<PerceptionOutput> out = m.perception.step(frame, now);
-      if (out) last_perception = std::move(out).value();
-      if (state.measured_js.position.all_finite()) {
-        tool_obs = m.tool_observer.observe(m.left, m.right,
+      // The frames that reach perception now (none, this one, or a queue after a latency
+      // spike), faults applied, eyes re-paired by their stamps.
+      std::optional<StereoFrame> delivered;
+      for (const StereoFrame& f : camera_faults.push(frame, m.truth, now)) {
+        std::optional<StereoFrame> paired = resync.push(f);
+        if (!paired) {
+          ++result.frames_refused;
+          continue;
+        }
+        Result<PerceptionOutput> out = m.perception.step(*paired, now);
+        if (!out) {
+          ++result.frames_refused;
+          continue;
+        }
+        last_perception = std::move(out).value();
+        delivered = std::move(paired);
+      }
+      const bool tool_seen = delivered && state.measured_js.position.all_finite();
+      if (tool_seen) {
+        tool_obs = m.tool_observer.observe(delivered->left, delivered->right,
                                            task.predicted_tool_band_E(state.measured_js.position));
       }
       ++result.frames;
@@ -192,7 +240,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
         in.now = now;
         in.robot = &state;
         in.perception = last_perception ? &*last_perception : nullptr;
-        in.tool = &tool_obs;
+        in.tool = tool_seen ? &tool_obs : nullptr;
         if (const std::optional<control::JointTarget> target = task.step(in)) {
           joints.set_target(*target);
         }
@@ -225,6 +273,34 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop) {
       break;
     }
   }
+
+  // An abort or fault must leave the arm still: keep the joint stage holding and watch the
+  // true tool tip.
+  const control::TaskState end_state = task.state();
+  if (started && (end_state == control::TaskState::kAborted ||
+                  end_state == control::TaskState::kFault)) {
+    const Timestamp settle = now + from_seconds(kHoldSettleS);
+    const Timestamp watch_end = settle + from_seconds(kHoldWatchS);
+    std::optional<Vector3> tip0;
+    double drift = 0.0;
+    for (now += kTick; now <= watch_end; now += kTick) {
+      (void)io->read(now);
+      scene.set_instrument(
+          firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
+      scene.step(now);
+      joints.step(now, io->state(), *io);
+      (void)io->write(now);
+      if (now < settle) continue;
+      const Vector3 tip = scene.instrument().X_RT.translation();
+      if (!tip0) tip0 = tip;
+      drift = std::max(drift, (tip - *tip0).norm());
+    }
+    result.hold_drift_m = drift;
+    result.held_safely = !task.events().empty() && !task.events().back().reason.empty() &&
+                         drift < kHoldStillM;
+  }
+  result.camera_faults = camera_faults.counters();
+  result.frames_repaired = resync.repaired();
 
   // Outcome from the simulator's grasp model.
   result.final_state = std::string(control::task_state_name(task.state()));

@@ -15,6 +15,7 @@
 
 #include "control/task_config.h"
 #include "core/frames.h"
+#include "evaluation/fault_injection.h"
 #include "firmware_sim/arm_config.h"
 #include "firmware_sim/render_config.h"
 #include "firmware_sim/scene_config.h"
@@ -93,6 +94,18 @@ struct TrialResult {
   std::optional<double> plan_needle_position_error_m;
   std::optional<double> plan_needle_normal_error_rad;
   std::optional<double> plan_needle_x_error_rad;
+  /// The injected fault ("none" without) and its schedule.
+  std::string fault = "none";
+  std::string fault_schedule;
+  CameraFaultCounters camera_faults;
+  /// Frames perception refused (frozen camera, eyes out of sync) or that could not be
+  /// re-paired after a desync.
+  std::uint64_t frames_refused = 0;
+  std::uint64_t frames_repaired = 0;
+  /// Ended in ABORTED or FAULT with a reason and the arm then stayed still: its true tool tip
+  /// moved less than 0.5 mm over the second after the first 0.2 s (`hold_drift_m`).
+  bool held_safely = false;
+  std::optional<double> hold_drift_m;
 };
 
 /// Reused across trials by one worker (the renderer's static background is rendered once).
@@ -103,8 +116,10 @@ class TrialRunner {
   TrialRunner(const TrialRunner&) = delete;
   TrialRunner& operator=(const TrialRunner&) = delete;
 
-  /// Runs trial `index` with `seed`; `tool_loop` switches the endpoint closed loop.
-  TrialResult run(int index, std::uint64_t seed, bool tool_loop);
+  /// Runs trial `index` with `seed`; `tool_loop` switches the endpoint closed loop; `fault` is
+  /// injected as described in fault_injection.h.
+  TrialResult run(int index, std::uint64_t seed, bool tool_loop,
+                  FaultKind fault = FaultKind::kNone);
 
  private:
   struct Impl;

@@ -647,6 +647,56 @@ void write_file(const std::filesystem::path& path, const std::string& content) {
 
 }  // namespace
 
+// The fault campaign (`--faults`): one row per kind, then each kind's non-grasped trials.
+void fault_section(std::ostringstream& md, const json& results) {
+  if (!results.contains("faults") || !results["faults"].is_object()) return;
+  md << "\n## Fault injection\n\n"
+        "Each fault kind ran the same trials with the fault injected (tool loop on; see "
+        "src/evaluation/fault_injection.h). *Required* is what the controller must do: grasp "
+        "through a recoverable fault, or else grasp or hold safely (ABORTED/FAULT with a "
+        "reason, the tool tip then still to 0.5 mm). *Met* counts trials that did what was "
+        "required with no unsafe event.\n\n"
+        "| fault | required | trials | grasped | suture-ready | held safely | unsafe events | "
+        "met | task time mean (s) | reasons |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
+  for (const auto& [name, f] : results["faults"].items()) {
+    std::string reasons;
+    if (f.contains("reasons") && f["reasons"].is_object()) {
+      for (const auto& [reason, count] : f["reasons"].items()) {
+        if (!reasons.empty()) reasons += ", ";
+        reasons += reason + " " + count.dump();
+      }
+    }
+    md << "| " << md_cell(name) << " | " << md_cell(string_at(f, "required")) << " | "
+       << integer(number_at(f, {"trials"})) << " | " << integer(number_at(f, {"grasped"})) << " | "
+       << integer(number_at(f, {"suture_ready"})) << " | "
+       << integer(number_at(f, {"held_safely"})) << " | "
+       << integer(number_at(f, {"unsafe_events"})) << " | " << integer(number_at(f, {"met"}))
+       << " | " << fixed(number_at(f, {"task_time_s", "mean"})) << " | " << md_cell(reasons)
+       << " |\n";
+  }
+  for (const auto& [name, f] : results["faults"].items()) {
+    if (!f.contains("trial_results") || !f["trial_results"].is_array()) continue;
+    bool header = false;
+    for (const json& t : f["trial_results"]) {
+      if (t.value("outcome", "") == "suture_ready" || t.value("outcome", "") == "grasped") {
+        continue;
+      }
+      if (!header) {
+        md << "\n### " << md_text(name) << ": trials not grasped\n\n"
+           << "| trial | outcome | reason | final state | held safely | schedule |\n"
+              "|---:|---|---|---|---|---|\n";
+        header = true;
+      }
+      md << "| " << integer(number_at(t, {"trial"})) << " | " << md_cell(string_at(t, "outcome"))
+         << " | " << md_cell(string_at(t, "reason")) << " | "
+         << md_cell(string_at(t, "final_state")) << " | "
+         << (t.value("held_safely", false) ? "yes" : "no") << " | "
+         << md_cell(string_at(t, "fault_schedule")) << " |\n";
+    }
+  }
+}
+
 std::string report_markdown(const json& results) {
   const auto modes = modes_of(results);
   const json paper = paper_of(results);
@@ -690,6 +740,7 @@ std::string report_markdown(const json& results) {
     trial_table(md, m);
   }
   md << "\n![grasp error](grasp_error.svg)\n";
+  fault_section(md, results);
   return md.str();
 }
 

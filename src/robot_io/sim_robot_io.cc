@@ -198,7 +198,12 @@ Status SimRobotIo::hold() {
 std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg) {
   const std::filesystem::path file =
       cfg.config_file.empty() ? default_firmware_sim_config_path() : cfg.config_file;
-  firmware_sim::FirmwareSimConfig config = firmware_sim::load_firmware_sim_config(file);
+  return make_sim_robot_io(firmware_sim::load_firmware_sim_config(file), file, cfg.seed);
+}
+
+std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,
+                                              const std::filesystem::path& file,
+                                              std::uint64_t seed) {
   if (!config.scene_file.empty()) {
     // The judge watches the workspace boards: the tool tip must never go through them.
     const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(config.scene_file);
@@ -216,7 +221,7 @@ std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg) {
   }
   const PsmKinematicsConfig kinematics = firmware_sim::load_arm_kinematics(config.arm);
   firmware_sim::check_arm_against_kinematics(config.arm, kinematics, file.string());
-  return std::make_unique<SimRobotIo>(config, PsmModel(kinematics), cfg.seed);
+  return std::make_unique<SimRobotIo>(config, PsmModel(kinematics), seed);
 }
 
 }  // namespace needlepick

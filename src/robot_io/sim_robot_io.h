@@ -92,5 +92,9 @@ class SimRobotIo final : public RobotIo {
 /// empty) and the kinematics file its "arm" section names (default_psm_kinematics_path() when
 /// it names none). Throws ConfigError naming the file and field on a bad configuration.
 std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg);
+/// Same from an already loaded (and possibly modified) config; `file` names it in errors.
+std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,
+                                              const std::filesystem::path& file,
+                                              std::uint64_t seed);
 
 }  // namespace needlepick

@@ -3,12 +3,14 @@
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d videoio imgcodecs video)
 
 add_library(needlepick_vision
+  frame_check.cc
   image_sequence_stereo_source.cc
   marker_detector.cc
   marker_tracker.cc
   needle_estimator.cc
   needle_model.cc
   perception.cc
+  stereo_resync.cc
   stereo_rig.cc
   stereo_source.cc
   tool_marker_observer.cc

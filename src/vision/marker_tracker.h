@@ -62,8 +62,10 @@ struct MarkerTrackerConfig {
   /// Unit: m. Default 0.0015.
   double distance_tolerance_m = 0.0015;
   /// A marker's last 3D position resolves the identities of a two-marker frame for this long.
-  /// Unit: s. Default 0.5.
-  double identity_memory_s = 0.5;
+  /// Unit: s. Default 3 (long enough to re-identify the needle after a one-second occlusion
+  /// or camera outage while the jaws hide a third marker; the distance gate below keeps it
+  /// from naming a needle that moved away).
+  double identity_memory_s = 3.0;
   /// ... but only when the marker is within this distance of it. Unit: m. Default 0.01.
   double identity_memory_gate_m = 0.01;
   /// Half-size of the window in which a lost marker is re-acquired around its rigid

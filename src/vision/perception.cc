@@ -11,7 +11,8 @@ Perception::Perception(StereoRig rig, const VisionConfig& config)
       triangulator_(std::make_unique<Triangulator>(*rig_, config.triangulator)),
       tracker_(std::make_unique<MarkerTracker>(*rig_, *model_, *triangulator_, config.detector,
                                                config.tracker)),
-      estimator_(std::make_unique<NeedleEstimator>(*model_, config.estimator)) {}
+      estimator_(std::make_unique<NeedleEstimator>(*model_, config.estimator)),
+      frame_check_(config.frame_check) {}
 
 Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clock* clock,
                                              Timestamp output_stamp) {
@@ -22,6 +23,9 @@ Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clo
                   "perception: frame " + std::to_string(frame.seq) +
                       " is not an 8-bit BGR pair of the calibrated size " +
                       std::to_string(size.width) + "x" + std::to_string(size.height));
+  }
+  if (Status checked = frame_check_.check(frame); !checked.is_ok()) {
+    return Status(checked.code(), "perception: " + checked.message());
   }
   PerceptionOutput out;
   out.seq = frame.seq;
@@ -51,6 +55,7 @@ void Perception::initialise_from_rois(const std::array<cv::Rect, kMarkerCount>& 
 }
 
 void Perception::reset() {
+  frame_check_.reset();
   tracker_->reset();
   triangulator_->reset();
   estimator_->reset();

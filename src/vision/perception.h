@@ -8,6 +8,7 @@
 
 #include "core/status.h"
 #include "core/time.h"
+#include "vision/frame_check.h"
 #include "vision/marker_tracker.h"
 #include "vision/needle_estimator.h"
 #include "vision/needle_model.h"
@@ -44,7 +45,9 @@ class Perception {
   Perception& operator=(const Perception&) = delete;
 
   /// Processes one frame; reads `clock` once at the end for the latency. Never throws; a frame
-  /// that is not 8-bit BGR of the calibrated size gives kInvalidArgument.
+  /// that is not 8-bit BGR of the calibrated size gives kInvalidArgument, a frozen camera
+  /// kUnavailable and out-of-sync eyes kInvalidArgument (see frame_check.h): such a frame
+  /// leaves the tracking state untouched and produces no output.
   Result<PerceptionOutput> step(const StereoFrame& frame, const Clock& clock);
   /// Same, with the output time given (e.g. by a lock-step runner that models processing).
   Result<PerceptionOutput> step(const StereoFrame& frame, Timestamp output_stamp);
@@ -58,6 +61,7 @@ class Perception {
   const StereoRig& rig() const { return *rig_; }
   const NeedleModel& model() const { return *model_; }
   const VisionConfig& config() const { return config_; }
+  const FrameCheck& frame_check() const { return frame_check_; }
 
  private:
   Result<PerceptionOutput> process(const StereoFrame& frame, const Clock* clock,
@@ -71,6 +75,7 @@ class Perception {
   std::unique_ptr<Triangulator> triangulator_;
   std::unique_ptr<MarkerTracker> tracker_;
   std::unique_ptr<NeedleEstimator> estimator_;
+  FrameCheck frame_check_;
 };
 
 }  // namespace needlepick

@@ -125,6 +125,15 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   return c;
 }
 
+FrameCheckConfig parse_frame_check(ConfigReader r) {
+  FrameCheckConfig c;
+  c.max_identical_frames = r.integer("max_identical_frames", c.max_identical_frames, 0, 1000);
+  c.sampled_rows = r.integer("sampled_rows", c.sampled_rows, 1, 4096);
+  c.max_stereo_skew_s = r.number("max_stereo_skew_s", c.max_stereo_skew_s, 0.0, 10.0);
+  r.finish();
+  return c;
+}
+
 }  // namespace
 
 std::filesystem::path default_vision_config_path() {
@@ -148,6 +157,7 @@ VisionConfig parse_vision_config(const nlohmann::json& doc, const std::string& f
   c.tracker = parse_tracker(root.optional_object("tracker"));
   c.triangulator = parse_triangulator(root.optional_object("triangulator"));
   c.estimator = parse_estimator(root.optional_object("estimator"));
+  c.frame_check = parse_frame_check(root.optional_object("frame_check"));
   root.finish();
   return c;
 }
@@ -208,6 +218,10 @@ nlohmann::json to_json(const VisionConfig& c) {
                     {"outlier_angle_rad", e.outlier_angle_rad},
                     {"outlier_reset_frames", e.outlier_reset_frames},
                     {"forget_after_s", e.forget_after_s}};
+  const FrameCheckConfig& f = c.frame_check;
+  j["frame_check"] = {{"max_identical_frames", f.max_identical_frames},
+                      {"sampled_rows", f.sampled_rows},
+                      {"max_stereo_skew_s", f.max_stereo_skew_s}};
   return j;
 }
 

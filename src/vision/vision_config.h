@@ -11,6 +11,7 @@
 #include "core/config.h"
 #include "vision/marker_detector.h"
 #include "vision/marker_tracker.h"
+#include "vision/frame_check.h"
 #include "vision/needle_estimator.h"
 #include "vision/needle_model.h"
 #include "vision/stereo_source.h"
@@ -24,6 +25,7 @@ struct VisionConfig {
   MarkerTrackerConfig tracker;
   TriangulatorConfig triangulator;
   NeedleEstimatorConfig estimator;
+  FrameCheckConfig frame_check;
 };
 
 /// config/vision/vision.json of the source tree.
