@@ -17,6 +17,14 @@ constexpr double kVerifyFraction = 0.5;
 constexpr double kVerifyTimeout_s = 0.6;
 /// Consecutive frames that must show the needle away from where the grasp was planned.
 constexpr int kMovedFrames = 3;
+/// Near the needle (alignment, final approach) a marker counts as moved when its triangulated
+/// centre is this far from where it was at the plan: a jaw covering part of a 2 mm band shifts
+/// its centroid by at most half the band, a needle moved by the assistant by centimetres.
+/// Unit: m.
+constexpr double kMovedNearTool_m = 0.004;
+/// ... and at least this many markers must have moved (a rigid motion moves all of them, a
+/// partial occlusion one).
+constexpr int kMovedMarkersNearTool = 2;
 /// Grasp attempts before giving up (ABORTED).
 constexpr int kMaxGraspAttempts = 2;
 
@@ -361,6 +369,11 @@ std::optional<JointTarget> TaskController::step_following(const TaskInput& in,
       p.X_RT_pre.translation() += correction();
       telemetry_.plan = p;
       needle_mid_at_plan_R_ = mid_R;
+      for (std::size_t i = 0; i < kMarkerCount; ++i) {
+        const Marker3d& m = in.perception->markers_E[i];
+        marker_seen_at_plan_[i] = m.valid && m.p_E.allFinite();
+        markers_at_plan_R_[i] = X_RE_ * m.p_E;
+      }
       moved_frames_ = 0;
       ++telemetry_.grasp_attempts;
       transition(now, TaskState::kApproaching, "needle_still",
@@ -382,18 +395,38 @@ std::optional<JointTarget> TaskController::step_following(const TaskInput& in,
 }
 
 bool TaskController::needle_moved_since_plan(const TaskInput& in) {
-  // Only while the tool is still far (on its way to the pre-grasp): nearer, its jaws partly
-  // cover the bands and shift their centroids, which must not read as motion; and only when
-  // the displacement persists over consecutive fully tracked frames.
-  if (telemetry_.phase != TaskPhase::kToPreGrasp) return false;
-  if (!needle_fresh(in) || in.perception->needle.state != NeedleTrackState::kTracked) return false;
+  // A displacement counts only when it persists over consecutive frames. While the tool is still
+  // far (on its way to the pre-grasp) the estimated needle is compared with the plan. Nearer (at
+  // the pre-grasp and on the final approach) its jaws partly cover the bands and shift their
+  // centroids, which must not read as motion; but an assistant may move the needle then too, and
+  // closing where it was is a certain miss: there, at least two triangulated markers must have
+  // moved by several band lengths.
+  const TaskPhase phase = telemetry_.phase;
+  if (phase != TaskPhase::kToPreGrasp && phase != TaskPhase::kAlign &&
+      phase != TaskPhase::kFinalApproach) {
+    return false;
+  }
+  if (!needle_fresh(in)) return false;
   if (in.perception->capture_stamp == moved_check_stamp_) return moved_frames_ >= kMovedFrames;
   moved_check_stamp_ = in.perception->capture_stamp;
-  const Vector3 mid_R = X_RE_ * (in.perception->needle.X_EN * needle_.marker_N(MarkerId::kMiddle));
   // A tool within this distance of the marker may be covering part of the bands.
   constexpr double kToolNear_m = 0.015;
-  if ((telemetry_.tip_corrected_R - mid_R).norm() < kToolNear_m) return false;
-  const bool away = (mid_R - needle_mid_at_plan_R_).norm() > config_.stationarity.replan_motion_m;
+  const Vector3 mid_R = X_RE_ * (in.perception->needle.X_EN * needle_.marker_N(MarkerId::kMiddle));
+  const bool tool_far = phase == TaskPhase::kToPreGrasp &&
+                        in.perception->needle.state == NeedleTrackState::kTracked &&
+                        (telemetry_.tip_corrected_R - mid_R).norm() >= kToolNear_m;
+  bool away = false;
+  if (tool_far) {
+    away = (mid_R - needle_mid_at_plan_R_).norm() > config_.stationarity.replan_motion_m;
+  } else {
+    int moved = 0;
+    for (std::size_t i = 0; i < kMarkerCount; ++i) {
+      const Marker3d& m = in.perception->markers_E[i];
+      if (!m.valid || !marker_seen_at_plan_[i] || !m.p_E.allFinite()) continue;
+      if ((X_RE_ * m.p_E - markers_at_plan_R_[i]).norm() > kMovedNearTool_m) ++moved;
+    }
+    away = moved >= kMovedMarkersNearTool;
+  }
   moved_frames_ = away ? moved_frames_ + 1 : 0;
   return moved_frames_ >= kMovedFrames;
 }

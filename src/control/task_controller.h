@@ -186,6 +186,9 @@ class TaskController {
   Rotation R_hold_ = Rotation::Identity();  // orientation of a linear move
   Vector3 delta_frozen_R_ = Vector3::Zero();
   Vector3 needle_mid_at_plan_R_ = Vector3::Zero();
+  // The triangulated markers when the grasp was planned (the moved-needle check near the tool).
+  std::array<Vector3, kMarkerCount> markers_at_plan_R_{};
+  std::array<bool, kMarkerCount> marker_seen_at_plan_{};
   int moved_frames_ = 0;
   Timestamp moved_check_stamp_{-1};
   Vector3 needle_mid_at_grasp_R_ = Vector3::Zero();

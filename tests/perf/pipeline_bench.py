@@ -160,8 +160,8 @@ async def one_grasp(server: api.ServerProcess, controller: api.RpcClient, index:
     st = await asyncio.to_thread(api.http_status, server.port)
     tracked = bool(st["needle"]["tracked"])
     if not tracked:
-        log(f"grasp {index}: the needle is not tracked at start (after a grasp it stays in the jaws; "
-            "reset does not re-place it): expect FOLLOWING to hold and time out")
+        log(f"grasp {index}: the needle is not tracked at start (just after a reset the fresh scene's "
+            "needle may not be acquired yet; FOLLOWING holds until it is)")
     since = len(controller.events)
     t0 = time.monotonic()
     r = await controller.call("start_grasp")
@@ -239,9 +239,8 @@ async def bench_run(binary: str, clients: int, stalled: bool, grasps: int, rate_
         times = [g["start_to_task_finished_s"] for g in per_grasp if g.get("outcome") == "grasped"]
         notes = []
         if any(not g.get("needle_tracked_at_start", True) for g in per_grasp):
-            notes.append("some grasps started with the needle not tracked: after a grasp the needle stays in "
-                         "the jaws and reset only returns the task to IDLE, so those grasps hold in FOLLOWING "
-                         "and abort on the task timeout; their times are not grasp times")
+            notes.append("some grasps started with the needle not tracked (just after a reset the fresh "
+                         "scene's needle may not be acquired yet): those grasps hold in FOLLOWING until it is")
         result.update({
             "notes": notes,
             "grasps": per_grasp,

@@ -312,6 +312,70 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
   }
 }
 
+TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is followed again",
+          "[control][task]") {
+  // The assistant may move the needle after the plan, also when the tool is already near it
+  // (e.g. a fresh simulated scene's first waypoint move, 1 s after `reset`). Closing the jaws
+  // where it was is a certain miss (grasp_failed): the task must notice and follow it again.
+  const NeedleModel needle;
+  const TaskConfig config = load_task_config(default_task_config_path());
+  const Pose X_RW = scene_X_RW();
+  const Pose X_RE = X_RW * scene_X_WE();
+  TaskController task(psm_model(), needle, config, X_RE, X_RW);
+  const auto observe = [&](const Vector3& p_W, Timestamp stamp) {
+    const Pose X_EN = X_RE.inverse() * X_RW * needle_X_WN(p_W);
+    PerceptionOutput p = tracked_needle(X_EN, stamp);
+    for (const MarkerId id : kAllMarkers) {
+      Marker3d& m = p.markers_E[static_cast<std::size_t>(id)];
+      m.valid = true;
+      m.p_E = X_EN * needle.marker_N(id);
+    }
+    return p;
+  };
+  const TaskPhase move_in = GENERATE(TaskPhase::kAlign, TaskPhase::kFinalApproach);
+  INFO("needle moved in phase " << task_phase_name(move_in));
+
+  Timestamp t = from_seconds(1.0);
+  REQUIRE(task.start(t).is_ok());
+  Vector3 p_W(0.05, 0.05, 0.035);
+  bool moved = false;
+  std::optional<JointTarget> last;
+  PerceptionOutput p;
+  for (int k = 0; k < 200 && !moved; ++k) {
+    t += from_seconds(0.04);
+    p = observe(p_W, t);
+    // The arm tracks the target perfectly.
+    const RobotState r = ready_state(last ? last->q : task.home_joints(), t);
+    TaskInput in;
+    in.now = t;
+    in.robot = &r;
+    in.perception = &p;
+    if (std::optional<JointTarget> target = task.step(in)) last = target;
+    REQUIRE(task.state() != TaskState::kGrasping);
+    if (task.state() == TaskState::kApproaching && task.telemetry().phase == move_in) {
+      p_W += Vector3(0.0, 0.012, 0.008);  // 14 mm, as a waypoint move of the assistant
+      moved = true;
+    }
+  }
+  REQUIRE(moved);
+  bool replanned = false;
+  for (int k = 0; k < 30 && !replanned; ++k) {
+    t += from_seconds(0.04);
+    p = observe(p_W, t);
+    const RobotState r = ready_state(last ? last->q : task.home_joints(), t);
+    TaskInput in;
+    in.now = t;
+    in.robot = &r;
+    in.perception = &p;
+    if (std::optional<JointTarget> target = task.step(in)) last = target;
+    REQUIRE(task.state() != TaskState::kGrasping);  // closing where the needle was
+    replanned = task.state() == TaskState::kFollowing;
+  }
+  REQUIRE(replanned);
+  CHECK(task.events().back().reason == "needle_moved");
+  CHECK(last->jaw_rad == config.grasp.jaw_open_rad);  // backs off with the jaws open
+}
+
 TEST_CASE("task config: defaults load; a bad field is named", "[control][config]") {
   const TaskConfig c = load_task_config(default_task_config_path());
   CHECK(c.follow.offset_W_z_m == Approx(0.025));
