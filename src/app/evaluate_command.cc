@@ -79,8 +79,8 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
     const std::string label = std::string(mode) == "on" || std::string(mode) == "off"
                                   ? "tool loop " + std::string(mode)
                                   : "fault " + std::string(mode);
-    std::cerr << "evaluate [" << label << "] trial " << done << "/" << of << ": #"
-              << last.trial << " " << last.outcome << " (" << last.reason << ")"
+    std::cerr << "evaluate [" << label << "] trial " << done << "/" << of << ": #" << last.trial
+              << " " << last.outcome << " (" << last.reason << ")"
               << ", grasped " << grasped << "/" << done << ", suture-ready " << ready << "/" << done
               << "\n";
   };

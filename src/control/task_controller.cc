@@ -13,6 +13,9 @@ constexpr double kLineAcceleration_m_s2 = 0.3;
 constexpr double kSettle_s = 0.06;
 /// The needle counts as lifted with the tool when it rose by this fraction of the lift.
 constexpr double kVerifyFraction = 0.5;
+/// ... and moved sideways by less than this (a lifted needle rises straight up with the jaws).
+/// Unit: m.
+constexpr double kVerifySidewaysMax_m = 0.003;
 /// Without any view of the needle after the lift, wait this long for one (an occlusion of up
 /// to a second, then re-acquisition) before giving up holding. Unit: s.
 constexpr double kVerifyNoViewTimeout_s = 2.5;
@@ -542,6 +545,7 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
       // was at the closure (or, if it was hidden then, where the plan's needle pose put it).
       bool decided = false;
       bool lifted = false;
+      bool contradicted = false;
       if (in.perception != nullptr &&
           to_seconds(now - in.perception->capture_stamp) <= config_.safety.needle_max_age_s &&
           in.perception->capture_stamp >= phase_started_) {
@@ -552,10 +556,21 @@ std::optional<JointTarget> TaskController::step_grasping(const TaskInput& in,
               marker_seen_at_grasp_[i]
                   ? markers_at_grasp_R_[i]
                   : Vector3(plan_needle_R_ * needle_.marker_N(static_cast<MarkerId>(i)));
-          const double rise = (X_RE_ * m.p_E - before).dot(up_R_);
+          const Vector3 d = X_RE_ * m.p_E - before;
+          const double rise = d.dot(up_R_);
+          const double sideways = (d - rise * up_R_).norm();
           decided = true;
-          lifted = lifted || rise >= kVerifyFraction * config_.motion.lift_m;
+          // Risen with the jaws: by about the lift, straight up. A needle the assistant moved
+          // meanwhile goes elsewhere, and must not pass for a lifted one.
+          if (sideways > kVerifySidewaysMax_m) {
+            contradicted = true;
+          } else if (rise >= kVerifyFraction * config_.motion.lift_m &&
+                     rise <=
+                         (2.0 - kVerifyFraction) * config_.motion.lift_m + kVerifySidewaysMax_m) {
+            lifted = true;
+          }
         }
+        if (contradicted) lifted = false;
       }
       const double waited_s = to_seconds(now - phase_started_);
       if (!decided && waited_s < kVerifyNoViewTimeout_s) return std::nullopt;

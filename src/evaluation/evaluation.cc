@@ -171,8 +171,9 @@ nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& option
                         const Progress& progress) {
   const auto n = static_cast<std::size_t>(std::max(options.trials, 0));
   auto run_mode = [&](bool tool_loop, FaultKind fault) {
-    const std::string mode =
-        fault != FaultKind::kNone ? std::string(fault_kind_name(fault)) : tool_loop ? "on" : "off";
+    const std::string mode = fault != FaultKind::kNone ? std::string(fault_kind_name(fault))
+                             : tool_loop               ? "on"
+                                                       : "off";
     std::vector<TrialResult> results(n);
     std::vector<TrialResult> done;
     std::mutex mutex;

@@ -78,13 +78,15 @@ std::vector<FaultKind> parse_fault_list(std::string_view list) {
 
 bool fault_is_recoverable(FaultKind kind) { return kind != FaultKind::kMarkerLost; }
 
-CameraFaults::CameraFaults(FaultKind kind, std::uint64_t seed, Timestamp t_first,
-                           Timestamp t_last, Duration frame_period)
+CameraFaults::CameraFaults(FaultKind kind, std::uint64_t seed, Timestamp t_first, Timestamp t_last,
+                           Duration frame_period)
     : kind_(kind), rng_(seed ^ 0x5fa17ULL), frame_period_(frame_period) {
   auto uniform = [this](double lo, double hi) {
     return std::uniform_real_distribution<double>(lo, hi)(rng_);
   };
-  auto integer = [this](int lo, int hi) { return std::uniform_int_distribution<int>(lo, hi)(rng_); };
+  auto integer = [this](int lo, int hi) {
+    return std::uniform_int_distribution<int>(lo, hi)(rng_);
+  };
   const double first_s = to_seconds(t_first);
   const double last_s = std::max(first_s, to_seconds(t_last));
   auto episode = [&](double min_s, double max_s) {
@@ -170,8 +172,12 @@ void CameraFaults::paint_occluders(StereoFrame& frame, const firmware_sim::Rende
       const cv::Point2d dir(std::cos(angle_rad), std::sin(angle_rad));
       const double reach = 4.0 * (image.cols + image.rows);
       const cv::Point a(static_cast<int>(c.x), static_cast<int>(c.y));
-      const cv::Point b(static_cast<int>(c.x + reach * dir.x), static_cast<int>(c.y + reach * dir.y));
-      cv::line(image, a, b, cv::Scalar(38, 36, 34), width, cv::LINE_AA);
+      const cv::Point b(static_cast<int>(c.x + reach * dir.x),
+                        static_cast<int>(c.y + reach * dir.y));
+      // marker_lost hides that marker alone (a patch over it), an occlusion is a whole shaft.
+      if (kind_ == FaultKind::kOcclusion) {
+        cv::line(image, a, b, cv::Scalar(38, 36, 34), width, cv::LINE_AA);
+      }
       cv::circle(image, a, width / 2, cv::Scalar(38, 36, 34), cv::FILLED, cv::LINE_AA);
     }
   }
@@ -263,8 +269,9 @@ std::string CameraFaults::describe(Timestamp t0) const {
   std::string s = std::string(fault_kind_name(kind_));
   if (kind_ == FaultKind::kFrameDrop) return s + " p=0.2";
   for (const FaultEpisode& e : episodes_) {
-    s += kind_ == FaultKind::kMarkerLost ? " whole trial" : " [" + seconds(e.begin - t0) + ", " +
-                                                                seconds(e.end - t0) + "] s";
+    s += kind_ == FaultKind::kMarkerLost
+             ? " whole trial"
+             : " [" + seconds(e.begin - t0) + ", " + seconds(e.end - t0) + "] s";
     if (e.marker_mask != 0) s += " markers 0x" + std::to_string(e.marker_mask);
     if (e.delay > Duration{0}) s += " delay " + seconds(e.delay) + " s";
     if (e.lag_frames > 0) s += " lag " + std::to_string(e.lag_frames) + " frames";

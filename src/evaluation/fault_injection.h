@@ -4,7 +4,7 @@
 //
 //   occlusion       the instrument or the assistant hides one or two markers, 2–3 times per
 //                   trial for 0.2–1.0 s each (a dark shaft painted across them in both eyes);
-//   marker_lost     one marker unseen for the whole trial (painted over in every frame);
+//   marker_lost     one marker unseen for the whole trial (a dark patch over it in every frame);
 //   frame_drop      20 % of the frames never arrive (independently at random);
 //   freeze          the camera repeats one image for 0.5–2 s, with fresh stamps;
 //   latency         2–3 spikes of 0.2–0.6 s during which frames arrive 100–300 ms late (in
@@ -46,8 +46,8 @@ enum class FaultKind {
 };
 
 inline constexpr std::array<FaultKind, 8> kAllFaultKinds{
-    FaultKind::kOcclusion, FaultKind::kMarkerLost, FaultKind::kFrameDrop,
-    FaultKind::kFreeze,    FaultKind::kLatency,    FaultKind::kDesync,
+    FaultKind::kOcclusion,     FaultKind::kMarkerLost, FaultKind::kFrameDrop,
+    FaultKind::kFreeze,        FaultKind::kLatency,    FaultKind::kDesync,
     FaultKind::kKinematicBias, FaultKind::kNeedleMoves};
 
 /// "occlusion", "marker_lost", … ("none" for kNone).
@@ -105,8 +105,8 @@ class CameraFaults {
 
  private:
   const FaultEpisode* active(Timestamp t) const;
-  void paint_occluders(StereoFrame& frame, const firmware_sim::RenderTruth& truth,
-                       unsigned mask, double angle_rad) const;
+  void paint_occluders(StereoFrame& frame, const firmware_sim::RenderTruth& truth, unsigned mask,
+                       double angle_rad) const;
 
   FaultKind kind_;
   std::mt19937_64 rng_;

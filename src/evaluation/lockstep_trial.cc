@@ -12,8 +12,8 @@
 #include "firmware_sim/stereo_renderer.h"
 #include "robot_io/sim_robot_io.h"
 #include "vision/perception.h"
-#include "vision/tool_marker_observer.h"
 #include "vision/stereo_resync.h"
+#include "vision/tool_marker_observer.h"
 #include "vision/triangulator.h"
 
 namespace needlepick::evaluation {
@@ -132,9 +132,10 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   const Timestamp t_start = from_seconds(kBringupS + kWarmupS);
   const Timestamp t_perception = from_seconds(kBringupS);
   // A trial that cannot grasp (marker_lost) must run into the task's own timeout.
-  const double timeout_s = fault == FaultKind::kNone
-                               ? setup.trial_timeout_s
-                               : std::max(setup.trial_timeout_s, task_config.safety.task_timeout_s + 1.0);
+  const double timeout_s =
+      fault == FaultKind::kNone
+          ? setup.trial_timeout_s
+          : std::max(setup.trial_timeout_s, task_config.safety.task_timeout_s + 1.0);
   const Timestamp t_end = t_start + from_seconds(timeout_s);
   CameraFaults camera_faults(fault, seed, t_start + from_seconds(kFaultWindowBeginS),
                              t_start + from_seconds(kFaultWindowEndS), frame_period);
@@ -277,8 +278,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   // An abort or fault must leave the arm still: keep the joint stage holding and watch the
   // true tool tip.
   const control::TaskState end_state = task.state();
-  if (started && (end_state == control::TaskState::kAborted ||
-                  end_state == control::TaskState::kFault)) {
+  if (started &&
+      (end_state == control::TaskState::kAborted || end_state == control::TaskState::kFault)) {
     const Timestamp settle = now + from_seconds(kHoldSettleS);
     const Timestamp watch_end = settle + from_seconds(kHoldWatchS);
     std::optional<Vector3> tip0;
@@ -296,8 +297,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
       drift = std::max(drift, (tip - *tip0).norm());
     }
     result.hold_drift_m = drift;
-    result.held_safely = !task.events().empty() && !task.events().back().reason.empty() &&
-                         drift < kHoldStillM;
+    result.held_safely =
+        !task.events().empty() && !task.events().back().reason.empty() && drift < kHoldStillM;
   }
   result.camera_faults = camera_faults.counters();
   result.frames_repaired = resync.repaired();

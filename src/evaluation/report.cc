@@ -669,11 +669,10 @@ void fault_section(std::ostringstream& md, const json& results) {
     }
     md << "| " << md_cell(name) << " | " << md_cell(string_at(f, "required")) << " | "
        << integer(number_at(f, {"trials"})) << " | " << integer(number_at(f, {"grasped"})) << " | "
-       << integer(number_at(f, {"suture_ready"})) << " | "
-       << integer(number_at(f, {"held_safely"})) << " | "
-       << integer(number_at(f, {"unsafe_events"})) << " | " << integer(number_at(f, {"met"}))
-       << " | " << fixed(number_at(f, {"task_time_s", "mean"})) << " | " << md_cell(reasons)
-       << " |\n";
+       << integer(number_at(f, {"suture_ready"})) << " | " << integer(number_at(f, {"held_safely"}))
+       << " | " << integer(number_at(f, {"unsafe_events"})) << " | "
+       << integer(number_at(f, {"met"})) << " | " << fixed(number_at(f, {"task_time_s", "mean"}))
+       << " | " << md_cell(reasons) << " |\n";
   }
   for (const auto& [name, f] : results["faults"].items()) {
     if (!f.contains("trial_results") || !f["trial_results"].is_array()) continue;

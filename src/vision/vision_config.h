@@ -9,9 +9,9 @@
 #include <string>
 
 #include "core/config.h"
+#include "vision/frame_check.h"
 #include "vision/marker_detector.h"
 #include "vision/marker_tracker.h"
-#include "vision/frame_check.h"
 #include "vision/needle_estimator.h"
 #include "vision/needle_model.h"
 #include "vision/stereo_source.h"

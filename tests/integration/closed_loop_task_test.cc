@@ -82,3 +82,75 @@ TEST_CASE("evaluation: contract fields and jobs-independent results", "[integrat
   CHECK(one["approach_error_mm"]["z"].contains("median"));
   CHECK(one["trial_results"] == two["trial_results"]);
 }
+
+TEST_CASE("fault injection: grasps through the recoverable faults, holds through the rest",
+          "[integration][task][faults]") {
+  // One trial per kind (the evaluation's `--faults all` with its first seed): each fault is
+  // really injected (its counters show it) and the controller does what the kind requires,
+  // without a single unsafe event.
+  TrialRunner runner(setup());
+  for (FaultKind kind : kAllFaultKinds) {
+    const TrialResult r = runner.run(0, trial_seed(11, 0), true, kind);
+    INFO(fault_kind_name(kind) << ": " << r.outcome << " (" << r.reason << "), "
+                               << r.fault_schedule);
+    CHECK(r.fault == fault_kind_name(kind));
+    CHECK(r.unsafe_events == 0);
+    if (fault_is_recoverable(kind)) {
+      CHECK(r.final_state == "DONE");
+      CHECK(r.grasped);
+    } else {
+      CHECK(r.final_state == "ABORTED");
+      CHECK_FALSE(r.grasped);
+      CHECK(r.held_safely);
+      REQUIRE(r.hold_drift_m.has_value());
+      CHECK(*r.hold_drift_m < 0.0005);
+    }
+    const CameraFaultCounters& c = r.camera_faults;
+    switch (kind) {
+      case FaultKind::kOcclusion:
+      case FaultKind::kMarkerLost:
+        CHECK(c.occluded > 0);
+        break;
+      case FaultKind::kFrameDrop:
+        CHECK(c.dropped > 0);
+        break;
+      case FaultKind::kFreeze:
+        CHECK(c.frozen > 0);
+        CHECK(r.frames_refused >= c.frozen);  // every repeated image was refused
+        break;
+      case FaultKind::kLatency:
+        CHECK(c.delayed > 0);
+        break;
+      case FaultKind::kDesync:
+        CHECK(c.desynced > 0);
+        CHECK(r.frames_repaired > 0);  // re-paired by stamps rather than triangulated skewed
+        break;
+      default:
+        break;
+    }
+  }
+}
+
+TEST_CASE("evaluation: the fault campaign's summary", "[integration][task][faults]") {
+  EvaluationOptions o;
+  o.trials = 1;
+  o.seed = 11;
+  o.compare_tool_loop_off = false;
+  o.faults = {FaultKind::kFrameDrop, FaultKind::kMarkerLost};
+  const nlohmann::json j = evaluate(setup(), o);
+  REQUIRE(j.contains("faults"));
+  for (const char* kind : {"frame_drop", "marker_lost"}) {
+    INFO(kind);
+    const nlohmann::json& f = j["faults"][kind];
+    for (const char* field : {"trials", "grasped", "held_safely", "unsafe_events", "reasons",
+                              "required", "met", "trial_results"}) {
+      CHECK(f.contains(field));
+    }
+    CHECK(f["trials"] == 1);
+    CHECK(f["met"] == 1);
+  }
+  CHECK(j["faults"]["frame_drop"]["required"] == "grasp");
+  CHECK(j["faults"]["marker_lost"]["required"] == "grasp_or_hold");
+  CHECK(j["faults"]["marker_lost"]["held_safely"] == 1);
+  CHECK(j["faults"]["marker_lost"]["reasons"]["timeout"] == 1);
+}

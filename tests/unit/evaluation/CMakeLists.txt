@@ -1,1 +1,6 @@
 include(report.cmake)
+
+# The evaluation's fault injection (issue 8).
+needlepick_add_test(NAME evaluation_fault_injection_test
+  SOURCES fault_injection_test.cc
+  LIBS needlepick_evaluation LABELS unit)

@@ -8,5 +8,6 @@ needlepick_add_test(NAME vision_test
     needle_estimator_test.cc
     stereo_source_test.cc
     vision_config_test.cc
+    frame_check_test.cc
   LIBS needlepick_vision LABELS unit)
 include(tool_marker.cmake)
