@@ -2,6 +2,7 @@
 //
 //   firmware_sim --udp HOST:PORT [--config FILE] [--seed S]
 //                [--drop P] [--duplicate P] [--reorder P]
+//                [--command-drop P] [--command-duplicate P] [--command-reorder P]
 //
 // Runs a 1 kHz loop on the steady clock until SIGTERM/SIGINT, then prints one JSON line with
 // the datagram counts on stdout and exits 0. Logs go to stderr.
@@ -32,6 +33,7 @@ using needlepick::Status;
 constexpr std::string_view kUsage =
     "usage: firmware_sim --udp HOST:PORT [--config FILE] [--seed S]\n"
     "                    [--drop P] [--duplicate P] [--reorder P]\n"
+    "                    [--command-drop P] [--command-duplicate P] [--command-reorder P]\n"
     "\n"
     "The simulated dVRK PSM behind a sawSocketStreamer emulation: listens for CRTK commands\n"
     "(servo_jp, move_jp, jaw/servo_jp, hold, state_command) as JSON datagrams on HOST:PORT and\n"
@@ -45,7 +47,10 @@ constexpr std::string_view kUsage =
     "  --drop P          probability of dropping each sent datagram (default 0)\n"
     "  --duplicate P     probability of sending a datagram twice (default 0)\n"
     "  --reorder P       probability of delaying a datagram by one stream period, so that it\n"
-    "                    arrives after newer ones (default 0)\n";
+    "                    arrives after newer ones (default 0)\n"
+    "  --command-drop P, --command-duplicate P, --command-reorder P\n"
+    "                    the same for each received command datagram: ignore it, apply it\n"
+    "                    twice, or apply it after the next command (default 0)\n";
 
 constexpr auto kTick = std::chrono::milliseconds(1);
 constexpr auto kLogPeriod = std::chrono::seconds(5);
@@ -131,6 +136,12 @@ Options parse_options(const std::vector<std::string_view>& args) {
       o.streamer.duplicate_probability = parse_probability(value, flag);
     } else if (flag == "--reorder") {
       o.streamer.reorder_probability = parse_probability(value, flag);
+    } else if (flag == "--command-drop") {
+      o.streamer.command_drop_probability = parse_probability(value, flag);
+    } else if (flag == "--command-duplicate") {
+      o.streamer.command_duplicate_probability = parse_probability(value, flag);
+    } else if (flag == "--command-reorder") {
+      o.streamer.command_reorder_probability = parse_probability(value, flag);
     } else {
       throw UsageError("unknown option " + std::string(flag));
     }
@@ -157,6 +168,9 @@ nlohmann::json summary(const needlepick::UdpStreamerCounters& c, double uptime_s
           {"injected_drops", c.injected_drops},
           {"injected_duplicates", c.injected_duplicates},
           {"injected_reorders", c.injected_reorders},
+          {"injected_command_drops", c.injected_command_drops},
+          {"injected_command_duplicates", c.injected_command_duplicates},
+          {"injected_command_reorders", c.injected_command_reorders},
           {"robot_errors", c.robot_errors},
           {"encode_errors", c.encode_errors},
           {"uptime_s", uptime_s}};

@@ -55,6 +55,11 @@ struct UdpStreamer::Impl {
   // after this period's items.
   std::vector<std::string> delayed;
   std::vector<std::string> due;
+  // Command reordering: one received command held back, from its sender, and how many steps
+  // it has waited.
+  std::optional<std::string> held_command;
+  udp::endpoint held_sender;
+  int held_steps = 0;
 
   bool chance(double p) { return p > 0.0 && uniform(rng) < p; }
 };
@@ -74,7 +79,9 @@ Status UdpStreamer::open() {
     return Status{StatusCode::kInvalidArgument, "stream period must be positive"};
   }
   if (!is_probability(cfg_.drop_probability) || !is_probability(cfg_.duplicate_probability) ||
-      !is_probability(cfg_.reorder_probability)) {
+      !is_probability(cfg_.reorder_probability) || !is_probability(cfg_.command_drop_probability) ||
+      !is_probability(cfg_.command_duplicate_probability) ||
+      !is_probability(cfg_.command_reorder_probability)) {
     return Status{StatusCode::kInvalidArgument, "fault probabilities must be within [0, 1]"};
   }
   boost::system::error_code ec;
@@ -109,33 +116,64 @@ bool UdpStreamer::has_destination() const { return impl_->destination.has_value(
 void UdpStreamer::receive_commands(Timestamp now) {
   Impl& s = *impl_;
   if (!s.socket.is_open()) return;
+  const auto release_held = [&] {
+    const udp::endpoint sender = s.sender;
+    s.sender = s.held_sender;
+    const std::string held = std::move(*s.held_command);
+    s.held_command.reset();
+    handle_command(held, now);
+    s.sender = sender;
+  };
   for (std::size_t i = 0; i < kMaxDatagramsPerStep; ++i) {
     boost::system::error_code ec;
     const std::size_t n = s.socket.receive_from(asio::buffer(s.buffer), s.sender, 0, ec);
-    if (is_would_block(ec)) return;
+    if (is_would_block(ec)) break;
     if (ec) {
       ++counters_.receive_errors;
-      return;
+      break;
     }
     ++counters_.datagrams_received;
-    const Result<crtk_json::CommandItem> command =
-        crtk_json::decode_command(std::string_view(s.buffer.data(), n));
-    if (!command) {
-      ++counters_.datagrams_rejected;
-      last_rejection_ = command.status().message();
+    const std::string_view datagram(s.buffer.data(), n);
+    if (s.chance(cfg_.command_drop_probability)) {
+      ++counters_.injected_command_drops;
       continue;
     }
-    s.destination = s.sender;
-    // Deliver each command as it arrives, in order, as sawSocketStreamer calls the component's
-    // write function per datagram; a RobotIo latches one command per slot until write().
-    Status applied = std::visit(ApplyCommand{robot_}, *command);
-    if (applied) applied = robot_.write(now);
-    if (applied) {
-      ++counters_.commands_applied;
-    } else {
-      ++counters_.commands_refused;
-      last_rejection_ = applied.message();
+    if (!s.held_command && s.chance(cfg_.command_reorder_probability)) {
+      ++counters_.injected_command_reorders;
+      s.held_command = std::string(datagram);
+      s.held_sender = s.sender;
+      s.held_steps = 0;
+      continue;
     }
+    handle_command(datagram, now);
+    if (s.chance(cfg_.command_duplicate_probability)) {
+      ++counters_.injected_command_duplicates;
+      handle_command(datagram, now);
+    }
+    if (s.held_command) release_held();  // after a newer command: reordered
+  }
+  // A held command with nothing after it goes one step late rather than never.
+  if (s.held_command && ++s.held_steps > 1) release_held();
+}
+
+void UdpStreamer::handle_command(std::string_view datagram, Timestamp now) {
+  Impl& s = *impl_;
+  const Result<crtk_json::CommandItem> command = crtk_json::decode_command(datagram);
+  if (!command) {
+    ++counters_.datagrams_rejected;
+    last_rejection_ = command.status().message();
+    return;
+  }
+  s.destination = s.sender;
+  // Deliver each command as it arrives, in order, as sawSocketStreamer calls the component's
+  // write function per datagram; a RobotIo latches one command per slot until write().
+  Status applied = std::visit(ApplyCommand{robot_}, *command);
+  if (applied) applied = robot_.write(now);
+  if (applied) {
+    ++counters_.commands_applied;
+  } else {
+    ++counters_.commands_refused;
+    last_rejection_ = applied.message();
   }
 }
 

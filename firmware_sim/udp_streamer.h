@@ -16,9 +16,12 @@
 //     jaw/measured_js, jaw/setpoint_js and operating_state, one item per datagram, to the
 //     destination; operating_state also goes out as soon as it changes. Its Timestamp is `now`.
 //
-// Optional fault injection on the sending side, seeded and so repeatable: drop a datagram, send
+// Optional fault injection, seeded and so repeatable. On the sending side: drop a datagram, send
 // it twice, or delay it by one stream period so that it arrives after the next period's items —
-// an old measured_js after a newer one, which the client must ignore.
+// an old measured_js after a newer one, which the client must ignore. On the receiving side (the
+// command direction): drop a received command, apply it twice, or hold it back and apply it
+// after the next command (or one step later when none comes) — an old servo_jp goal after a
+// newer one, as a reordering network would deliver it to the dVRK, which has no sequence numbers.
 #pragma once
 
 #include <chrono>
@@ -26,6 +29,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "core/status.h"
 #include "core/time.h"
@@ -44,6 +48,10 @@ struct UdpStreamerConfig {
   double drop_probability = 0.0;
   double duplicate_probability = 0.0;
   double reorder_probability = 0.0;  // delay by one stream period
+  /// The same, per received command datagram. Default 0.
+  double command_drop_probability = 0.0;
+  double command_duplicate_probability = 0.0;
+  double command_reorder_probability = 0.0;  // apply after the next command
   /// Seed of the fault injection. Default 1.
   std::uint64_t seed = 1;
 };
@@ -63,6 +71,9 @@ struct UdpStreamerCounters {
   std::uint64_t injected_drops = 0;
   std::uint64_t injected_duplicates = 0;
   std::uint64_t injected_reorders = 0;
+  std::uint64_t injected_command_drops = 0;
+  std::uint64_t injected_command_duplicates = 0;
+  std::uint64_t injected_command_reorders = 0;
   /// robot.read()/write() calls that returned an error.
   std::uint64_t robot_errors = 0;
   /// State items the codec refused to encode (non-finite values); never put on the wire.
@@ -98,6 +109,8 @@ class UdpStreamer {
   struct Impl;  // socket, destination, fault-injection state
 
   void receive_commands(Timestamp now);
+  /// Decodes one received datagram and applies it (the command path of step 2).
+  void handle_command(std::string_view datagram, Timestamp now);
   void stream_state(Timestamp now, bool full);
   void emit(std::string datagram);
   void send_raw(const std::string& datagram);

@@ -303,6 +303,49 @@ TEST_CASE("streamer: fault injection is seeded and repeatable", "[streamer]") {
   CHECK(backwards > 0);
 }
 
+TEST_CASE("streamer: command-direction faults drop, repeat and reorder commands", "[streamer]") {
+  FakeArm arm;
+  UdpStreamerConfig cfg = loopback();
+  UdpTestPeer client;
+  const auto send_state = [&](UdpStreamer& st, StateCommand c) {
+    client.send_to(encode(crtk_json::StateCommandItem{c}), st.local_port());
+  };
+  SECTION("dropped: never applied") {
+    cfg.command_drop_probability = 1.0;
+    UdpStreamer streamer(arm, cfg);
+    REQUIRE(streamer.open().is_ok());
+    send_state(streamer, StateCommand::kEnable);
+    step_until_received(streamer, 1ms, 1);
+    CHECK(arm.delivered.empty());
+    CHECK(streamer.counters().injected_command_drops == 1);
+    CHECK_FALSE(streamer.has_destination());  // a lost command registers nobody
+  }
+  SECTION("duplicated: applied twice") {
+    cfg.command_duplicate_probability = 1.0;
+    UdpStreamer streamer(arm, cfg);
+    REQUIRE(streamer.open().is_ok());
+    send_state(streamer, StateCommand::kEnable);
+    step_until_received(streamer, 1ms, 1);
+    CHECK(arm.delivered == std::vector<std::string>{"enable", "enable"});
+    CHECK(streamer.counters().injected_command_duplicates == 1);
+  }
+  SECTION("reordered: applied after the next command, or one step late") {
+    cfg.command_reorder_probability = 1.0;  // one held at a time: every other one
+    UdpStreamer streamer(arm, cfg);
+    REQUIRE(streamer.open().is_ok());
+    send_state(streamer, StateCommand::kEnable);
+    send_state(streamer, StateCommand::kHome);
+    step_until_received(streamer, 1ms, 2);
+    CHECK(arm.delivered == std::vector<std::string>{"home", "enable"});
+    send_state(streamer, StateCommand::kPause);
+    step_until_received(streamer, 2ms, 3);
+    CHECK(arm.delivered.size() == 2);  // held back
+    (void)streamer.step(3ms);
+    CHECK(arm.delivered == std::vector<std::string>{"home", "enable", "pause"});
+    CHECK(streamer.counters().injected_command_reorders == 2);
+  }
+}
+
 TEST_CASE("streamer: refuses bad settings", "[streamer]") {
   FakeArm arm;
   UdpStreamerConfig cfg = loopback();
