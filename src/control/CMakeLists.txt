@@ -7,6 +7,7 @@ add_library(needlepick_control
   grasp_planner.cc
   trajectory.cc
   joint_controller.cc
+  arm_bringup.cc
   task_controller.cc)
 target_link_libraries(needlepick_control PUBLIC needlepick_kinematics needlepick_vision
   needlepick_robot_io_api)

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "control/arm_bringup.h"
 #include "firmware_sim/workspace.h"
 
 #include <opencv2/core/utility.hpp>
@@ -185,7 +186,7 @@ void RealtimeRunner::control_loop() {
   control::JointTarget target;
   RobotSnapshot snap;
   Timestamp deadline = monotonic_now();
-  bool enable_pending_home = false;
+  control::ArmBringup bringup;
   std::uint64_t tick = 0;
   while (!stop_.load(std::memory_order_relaxed)) {
     deadline += period;
@@ -198,12 +199,16 @@ void RealtimeRunner::control_loop() {
     const RobotState& state = robot_->state();
     while (const std::optional<StateCommand> c = state_commands_.try_pop()) {
       (void)robot_->state_command(*c);
-      if (*c == StateCommand::kEnable && config_.auto_enable) enable_pending_home = true;
+      if (*c == StateCommand::kEnable && config_.auto_enable) {
+        bringup.start(now);
+      } else if (*c != StateCommand::kHome) {
+        bringup.cancel();  // the operator decides now
+      }
     }
-    if (enable_pending_home && state.operating_state.state == OperatingState::kEnabled &&
-        !state.operating_state.is_busy) {
-      enable_pending_home = false;
-      if (!state.operating_state.is_homed) (void)robot_->state_command(StateCommand::kHome);
+    // Enable, then home; each repeated until the arm answers (a lossy link can drop either).
+    if (const std::optional<StateCommand> c = bringup.step(now, state)) {
+      (void)robot_->state_command(*c);
+      bringup_retries_.store(bringup.retries(), std::memory_order_relaxed);
     }
     if (target_.read_if_new(target) && target.seq != last_target_seq) {
       last_target_seq = target.seq;
@@ -230,6 +235,7 @@ void RealtimeRunner::control_loop() {
     snap.stamp = now;
     snap.seq = state.seq;
     snap.joint_mode = jt.mode;
+    snap.link = robot_->counters();
     robot_for_task_.write(snap);
     if (tick % 10 == 0) robot_for_server_.write(snap);
     if (sim_ && sim_->arm != nullptr) {

@@ -61,6 +61,8 @@ struct RobotSnapshot {
   std::uint64_t seq = 0;
   /// The joint stage's mode this tick.
   control::JointControlMode joint_mode = control::JointControlMode::kIdle;
+  /// The backend's link counters (staleness episodes, rejected, duplicated, reordered items).
+  RobotIoCounters link;
   RobotState to_state() const;
 };
 
@@ -174,6 +176,9 @@ class RealtimeRunner {
   const Pose& X_RW() const { return X_RW_; }
   const StereoRig& rig() const { return rig_; }
   std::string_view backend() const { return backend_; }
+  /// `enable`/`home` commands the bring-up repeated because the arm had not answered (lost on
+  /// the link).
+  int bringup_retries() const { return bringup_retries_.load(std::memory_order_relaxed); }
   /// The workspace boards in R when a sim world is present (for the 3D view).
   const std::vector<std::array<Vector3, 4>>& planes_R() const { return planes_R_; }
 
@@ -245,6 +250,7 @@ class RealtimeRunner {
   // Written by the control thread, read by timing() (atomics: a torn pair is harmless).
   std::atomic<double> g2s_median_s_{0.0}, g2s_p99_s_{0.0};
   std::atomic<std::uint64_t> g2s_count_{0};
+  std::atomic<int> bringup_retries_{0};  // written by the control thread
 
   /// Set by the task thread on `reset` with a sim world: the capture thread starts a fresh
   /// scene (the assistant holds a needle again), so that the next grasp has one to pick up.

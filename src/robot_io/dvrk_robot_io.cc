@@ -120,11 +120,11 @@ std::uint16_t DvrkRobotIo::local_port() const {
 
 bool DvrkRobotIo::is_newer(std::optional<Timestamp>& newest, Timestamp stamp) {
   if (newest && stamp == *newest) {
-    ++protocol_.duplicates;
+    ++counters_.duplicates;
     return false;
   }
   if (newest && stamp < *newest) {
-    ++protocol_.out_of_order;
+    ++counters_.out_of_order;
     return false;
   }
   newest = stamp;

@@ -42,11 +42,8 @@
 namespace needlepick {
 
 /// Counters specific to the UDP protocol, beyond RobotIoCounters.
+/// (Duplicated and reordered items are counted in RobotIoCounters.)
 struct DvrkProtocolCounters {
-  /// Items ignored because an item of the same kind with the same robot timestamp was applied.
-  std::uint64_t duplicates = 0;
-  /// Items ignored because a newer item of the same kind was already applied.
-  std::uint64_t out_of_order = 0;
   /// Datagrams from an address other than the robot's (also counted as rejected).
   std::uint64_t foreign = 0;
   /// Socket errors on receive or send other than would_block.

@@ -92,6 +92,11 @@ struct RobotIoCounters {
   std::uint64_t messages_received = 0;
   std::uint64_t messages_rejected = 0;  // malformed, oversized, wrong length, non-finite
   std::uint64_t stale_transitions = 0;
+  /// State items ignored because one of the same kind with the same robot timestamp was
+  /// applied (duplicated datagrams), or a newer one was (reordered datagrams). Backends that
+  /// cannot see duplication or reordering keep 0.
+  std::uint64_t duplicates = 0;
+  std::uint64_t out_of_order = 0;
 };
 
 class RobotIo {

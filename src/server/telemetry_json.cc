@@ -63,6 +63,14 @@ std::string base64(const unsigned char* data, std::size_t size) {
   return out;
 }
 
+namespace {
+nlohmann::json link_json(const RobotIoCounters& l) {
+  return {{"stale_transitions", l.stale_transitions}, {"messages_received", l.messages_received},
+          {"messages_rejected", l.messages_rejected}, {"duplicates", l.duplicates},
+          {"out_of_order", l.out_of_order},           {"commands_sent", l.commands_sent}};
+}
+}  // namespace
+
 nlohmann::json robot_json(const TelemetryContext& c, const pipeline::RobotSnapshot& r) {
   nlohmann::json frames = nlohmann::json::array();
   nlohmann::json tip = nullptr;
@@ -86,6 +94,7 @@ nlohmann::json robot_json(const TelemetryContext& c, const pipeline::RobotSnapsh
           {"tool_tip_R_m", tip},
           {"frames_R_m", frames},
           {"stale", r.stale},
+          {"link", link_json(r.link)},
           {"joint_control", std::string(control::joint_control_mode_name(r.joint_mode))}};
 }
 
@@ -180,6 +189,7 @@ nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnaps
           {"measured_js", r["measured_js"]},
           {"jaw", {{"position", r["jaw"]["position"]}}},
           {"robot_stale", robot.stale},
+          {"robot_link", r["link"]},
           {"backend", c.backend}};
 }
 

@@ -282,7 +282,7 @@ TEST_CASE("dvrk backend stays consistent under loss, duplication and reordering"
   CHECK(near(client.state().measured_js.position, session.last_goal(), 3e-3, 3e-4));
   WARN("frozen firmware_sim reported stale after " << to_seconds(detected_after) * 1e3 << " ms");
 
-  const DvrkProtocolCounters& p = client.protocol_counters();
+  const RobotIoCounters p = client.counters();
   WARN("under 20% drop, 10% duplicate, 10% reorder: "
        << p.out_of_order << " out-of-order and " << p.duplicates << " duplicate items ignored, "
        << client.counters().stale_transitions << " stale episodes, " << session.stale_ticks()

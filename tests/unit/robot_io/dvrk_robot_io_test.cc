@@ -174,7 +174,7 @@ TEST_CASE("dvrk: a silent robot goes stale after stale_after on the caller's clo
   SECTION("a duplicate of old state does not refresh a stale robot") {
     f.stream(measured_js(1.2, 0.1));
     CHECK(f.read_until_received(kT0 + 360ms, 3).code() == StatusCode::kStale);
-    CHECK(f.client.protocol_counters().duplicates == 1);
+    CHECK(f.client.counters().duplicates == 1);
   }
 }
 
@@ -192,8 +192,8 @@ TEST_CASE("dvrk: reordered and duplicated datagrams never move state backwards",
   CHECK(s.measured_js.stamp == 2s);
   CHECK(s.measured_js.position[0] == 0.2);
   CHECK(s.operating_state.state == OperatingState::kEnabled);
-  CHECK(f.client.protocol_counters().out_of_order == 2);
-  CHECK(f.client.protocol_counters().duplicates == 1);
+  CHECK(f.client.counters().out_of_order == 2);
+  CHECK(f.client.counters().duplicates == 1);
   CHECK(f.client.counters().messages_rejected == 0);
 
   SECTION("kinds are ordered independently") {
