@@ -192,7 +192,12 @@ int dispatch(const std::vector<Subcommand>& commands, const std::vector<std::str
   } catch (const CliError& e) {
     return print_error(e.code(), e.what(), e.exit_code());
   } catch (const ConfigError& e) {
-    return print_error("config", e.what(), 1);
+    // The file and the field (a JSON pointer; "" for the whole file) also as members, so that
+    // scripts need not parse the message.
+    print_json(
+        {{"error",
+          {{"code", "config"}, {"message", e.what()}, {"file", e.file()}, {"field", e.field()}}}});
+    return 1;
   } catch (const std::exception& e) {
     return print_error("internal", e.what(), 1);
   }

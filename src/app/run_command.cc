@@ -66,8 +66,7 @@ std::filesystem::path write_token_file(const std::string& token, std::uint16_t p
 }  // namespace
 
 std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
-                                                        const std::filesystem::path& task_file,
-                                                        const std::filesystem::path& vision_file,
+                                                        const RunFiles& files,
                                                         pipeline::PipelineConfig pc) {
   PsmModel model(load_psm_kinematics(cfg.kinematics_file));
   // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
@@ -77,8 +76,8 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
   const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
   const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
   const Pose X_RE = X_RW * X_EW.inverse();
-  VisionConfig vision = load_vision_config(vision_file);
-  control::TaskConfig task = control::load_task_config(task_file);
+  VisionConfig vision = load_vision_config(files.vision);
+  control::TaskConfig task = control::load_task_config(files.task);
 
   std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
   // The camera: the simulated endoscope renders the simulated scene. With the sim backend the
@@ -86,8 +85,19 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
   // ones (hardware in the loop with a simulated camera).
   pipeline::SimWorld world;
   const firmware_sim::SyntheticSourceConfig camera =
-      firmware_sim::load_synthetic_source_config(firmware_sim::default_renderer_config_path());
-  world.scene_config = firmware_sim::load_scene_config(firmware_sim::default_scene_config_path());
+      firmware_sim::load_synthetic_source_config(files.camera);
+  // The endoscope delivers the calibrated image size (calibration/image_size_px); a camera file
+  // asking for another one is a mismatch, never silently overridden.
+  if ((camera.width_px != 0 || camera.height_px != 0) &&
+      (camera.width_px != cfg.image_width_px || camera.height_px != cfg.image_height_px)) {
+    throw ConfigError(files.camera.string(), "/resolution_px",
+                      std::to_string(camera.width_px) + "x" + std::to_string(camera.height_px) +
+                          " does not match the calibration's image size " +
+                          std::to_string(cfg.image_width_px) + "x" +
+                          std::to_string(cfg.image_height_px) + " (" + cfg.source.string() +
+                          ": field '/calibration/image_size_px')");
+  }
+  world.scene_config = firmware_sim::load_scene_config(files.scene);
   world.seed = cfg.robot_io.sim.seed;
   world.true_rig = StereoRig::load(camera.camera_calibration);
   world.true_rig = firmware_sim::rig_for_resolution(
@@ -103,7 +113,8 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
 
 namespace {
 nlohmann::json run(const std::vector<std::string>& raw) {
-  const Arguments args(raw, {"config", "listen", "token", "task", "vision"}, {"check"});
+  const Arguments args(raw, {"config", "listen", "token", "task", "vision", "scene", "camera"},
+                       {"check"});
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
@@ -123,35 +134,33 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     throw usage_error("--listen port must be 0..65535, got '" + listen.substr(colon + 1) + "'");
   }
 
+  RunFiles files;
+  if (auto f = args.optional("task")) files.task = *f;
+  if (auto f = args.optional("vision")) files.vision = *f;
+  if (auto f = args.optional("scene")) files.scene = *f;
+  if (auto f = args.optional("camera")) files.camera = *f;
+
   if (args.has("check")) {
-    // Validate every file a run would load, start nothing.
-    const PsmModel model(load_psm_kinematics(cfg.kinematics_file));
-    const StereoRig rig =
-        StereoRig::load(cfg.stereo_file, cv::Size(cfg.image_width_px, cfg.image_height_px));
+    // Load every file a run would load, through the same code, and start nothing.
+    const std::unique_ptr<pipeline::RealtimeRunner> checked =
+        make_pipeline(cfg, files, pipeline::PipelineConfig{});
     const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
-    const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
-    (void)load_vision_config(
-        args.optional("vision").value_or(default_vision_config_path().string()));
-    (void)control::load_task_config(
-        args.optional("task").value_or(control::default_task_config_path().string()));
     return {{"ok", true},
             {"config", config_path.string()},
-            {"robot", model.config().name},
+            {"robot", checked->model().config().name},
             {"backend", cfg.robot_io.backend},
             {"listen", listen},
             {"calibration",
              {{"stereo", cfg.stereo_file.string()},
-              {"baseline_m", rig.baseline_m()},
+              {"baseline_m", checked->rig().baseline_m()},
               {"X_EW", to_row_major(X_EW)},
-              {"X_RW", to_row_major(X_RW)}}}};
+              {"X_RW", to_row_major(checked->X_RW())}}}};
   }
   pipeline::PipelineConfig pc;
   pc.control_realtime.fifo_priority = cfg.control_fifo_priority;
   pc.control_realtime.cpu = cfg.control_cpu;
   pc.lock_memory = cfg.lock_memory;
-  std::unique_ptr<pipeline::RealtimeRunner> runner_owner = make_pipeline(
-      cfg, args.optional("task").value_or(control::default_task_config_path().string()),
-      args.optional("vision").value_or(default_vision_config_path().string()), pc);
+  std::unique_ptr<pipeline::RealtimeRunner> runner_owner = make_pipeline(cfg, files, pc);
   pipeline::RealtimeRunner& runner = *runner_owner;
   const std::string backend(runner.backend());
 
@@ -206,6 +215,7 @@ nlohmann::json run(const std::vector<std::string>& raw) {
                          {"token_file", token_file.string()},
                          {"token_source", generated ? "generated" : "given"},
                          {"backend", backend},
+                         {"bringup_retries", runner.bringup_retries()},
                          {"config", config_path.string()},
                          {"warnings", warnings}};
   std::cout << line.dump() << std::endl;
@@ -261,11 +271,12 @@ nlohmann::json health(const std::vector<std::string>& raw) {
 std::vector<Subcommand> run_commands() {
   return {{"run",
            "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN] [--task FILE] "
-           "[--vision FILE] [--check]",
+           "[--vision FILE] [--scene FILE] [--camera FILE] [--check]",
            "Start the controller (simulated robot by default): the real-time pipeline and the "
            "HTTP/WebSocket API with the status page. Prints one JSON line with the URL (token in "
            "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0. --check only "
-           "validates the configuration and calibration files and exits.",
+           "loads every configuration and calibration file a run would (--scene and --camera: the "
+           "simulated scene and endoscope) and exits.",
            run},
           {"health", "needlepick health [--listen HOST:PORT] [--timeout MS]",
            "Checks that a controller answers GET /healthz (exit 0) — the container's "

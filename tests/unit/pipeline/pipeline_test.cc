@@ -48,8 +48,7 @@ std::unique_ptr<pipeline::RealtimeRunner> make(AllocationWindow* window) {
       }
     };
   }
-  return app::make_pipeline(cfg, control::default_task_config_path(), default_vision_config_path(),
-                            pc);
+  return app::make_pipeline(cfg, app::RunFiles{}, pc);
 }
 
 bool wait_until(pipeline::RealtimeRunner& r, const std::function<bool()>& ok,
