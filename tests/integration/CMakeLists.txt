@@ -28,3 +28,21 @@ add_test(NAME api_protocol_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/api_protocol_test.py
     --binary $<TARGET_FILE:needlepick>)
 set_tests_properties(api_protocol_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
+
+# Robot-link and process faults (issue 8): the dvrk backend against the standalone firmware_sim
+# with 20 % loss, duplication and reordering in both directions and a link outage (grasps
+# succeed or hold), and `needlepick` SIGKILLed mid-grasp (the arm holds still; a restarted
+# controller stays IDLE and does not move it). Real time, so alone.
+add_test(NAME robot_link_faults_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/robot_link_faults_test.py
+    --binary $<TARGET_FILE:needlepick> --firmware-sim $<TARGET_FILE:firmware_sim>
+    --config-dir ${NEEDLEPICK_CONFIG_DIR})
+set_tests_properties(robot_link_faults_test PROPERTIES TIMEOUT 600 LABELS integration
+  RUN_SERIAL TRUE)
+
+# Start-up refuses corrupt, missing or mismatched configuration and calibration files, naming
+# the file and the field (issue 8): every file `run` loads, through `run --check` and `run`.
+add_test(NAME run_config_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/run_config_test.py
+    --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
+set_tests_properties(run_config_test PROPERTIES TIMEOUT 300 LABELS integration)

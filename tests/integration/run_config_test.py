@@ -1,0 +1,264 @@
+#!/usr/bin/python3
+"""`needlepick run` refuses corrupt, missing or mismatched configuration and calibration files
+(issue 8): it exits non-zero before anything moves, with `{"error":{"code":"config",...}}` whose
+`file` is the file at fault and `field` the JSON pointer (or the calibration key) at fault, and
+whose message names both.
+
+    tests/integration/run_config_test.py --binary build/bin/needlepick --config-dir config
+
+Every file `run` loads is covered: the system configuration, the robot kinematics, the simulated
+arm (firmware_sim.json), vision, task, the simulated scene and endoscope (--scene, --camera), the
+endoscope's camera model and the three calibration files; each as truncated JSON/YAML, a wrong
+type, an out-of-range number, a missing file, plus an unknown backend and image-size mismatches
+(calibration vs stereo file, camera vs calibration). Each case runs `run --check` (which loads
+every file through the same code as `run`); a few also run the real `run`, which must refuse in
+the same way without ever serving. The shipped configuration is copied to a temporary directory
+and only the copy is damaged. Prints one line per case and a JSON summary; exit 0 when every case
+held, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import tempfile
+from typing import Callable, Optional
+
+Mutator = Callable[[pathlib.Path], None]
+
+
+def load(p: pathlib.Path) -> dict:
+    return json.loads(p.read_text())
+
+
+def save(p: pathlib.Path, doc: dict) -> None:
+    p.write_text(json.dumps(doc, indent=2))
+
+
+def truncate(p: pathlib.Path) -> None:
+    text = p.read_text()
+    p.write_text(text[: len(text) // 2])
+
+
+def set_json(rel: str, pointer: list, value) -> Mutator:
+    def mutate(root: pathlib.Path) -> None:
+        doc = load(root / rel)
+        node = doc
+        for key in pointer[:-1]:
+            node = node[key]
+        node[pointer[-1]] = value
+        save(root / rel, doc)
+    return mutate
+
+
+def truncated(rel: str) -> Mutator:
+    return lambda root: truncate(root / rel)
+
+
+def removed(rel: str) -> Mutator:
+    return lambda root: (root / rel).unlink()
+
+
+def written(rel: str, text: str) -> Mutator:
+    return lambda root: (root / rel).write_text(text)
+
+
+def replace_text(rel: str, old: str, new: str) -> Mutator:
+    def mutate(root: pathlib.Path) -> None:
+        text = (root / rel).read_text()
+        assert old in text, f"{rel} has no {old!r}"
+        (root / rel).write_text(text.replace(old, new, 1))
+    return mutate
+
+
+class Case:
+    def __init__(self, name: str, mutate: Mutator, file: str, field: Optional[str],
+                 also_run: bool = False, args: tuple = ()):
+        self.name = name
+        self.mutate = mutate
+        self.file = file            # relative to the copied config directory
+        self.field = field          # expected JSON pointer / key; None: not checked ("" = whole file)
+        self.also_run = also_run    # also start the real `run`
+        self.args = args
+
+
+SYSTEM = "system.sim.json"
+CASES = [
+    # The system configuration.
+    Case("system: truncated JSON", truncated(SYSTEM), SYSTEM, "", also_run=True),
+    Case("system: wrong type", set_json(SYSTEM, ["robot_io", "bringup_timeout_s"], "ten"),
+         SYSTEM, "/robot_io/bringup_timeout_s"),
+    Case("system: out-of-range number", set_json(SYSTEM, ["robot_io", "dvrk"], {"port": 70000}),
+         SYSTEM, "/robot_io/dvrk/port"),
+    Case("system: unknown backend", set_json(SYSTEM, ["robot_io", "backend"], "ros2"),
+         SYSTEM, "/robot_io/backend", also_run=True),
+    Case("system: unknown field", set_json(SYSTEM, ["server", "lisen"], "127.0.0.1:1"),
+         SYSTEM, "/server/lisen"),
+    Case("system: unsupported version", set_json(SYSTEM, ["version"], 99), SYSTEM, "/version"),
+    Case("system: missing kinematics file", removed("robot/psm_lnd400006.json"), SYSTEM,
+         "/robot/kinematics"),
+    Case("system: missing firmware_sim file", removed("firmware_sim.json"), SYSTEM,
+         "/robot_io/sim"),
+    Case("system: image size not the stereo file's",
+         set_json(SYSTEM, ["calibration", "image_size_px"], [1280, 720]),
+         "calibration/stereo.yaml", "image_size", also_run=True),
+    # The robot kinematics.
+    Case("kinematics: truncated JSON", truncated("robot/psm_lnd400006.json"),
+         "robot/psm_lnd400006.json", ""),
+    Case("kinematics: wrong type",
+         set_json("robot/psm_lnd400006.json", ["joints", 2, "upper"], "far"),
+         "robot/psm_lnd400006.json", "/joints/2/upper"),
+    Case("kinematics: lower limit above upper",
+         set_json("robot/psm_lnd400006.json", ["joints", 0, "lower"], 2.0),
+         "robot/psm_lnd400006.json", "/joints/0"),
+    # The simulated arm (sim backend).
+    Case("firmware_sim: truncated JSON", truncated("firmware_sim.json"), "firmware_sim.json", "",
+         also_run=True),
+    Case("firmware_sim: out-of-range watchdog",
+         set_json("firmware_sim.json", ["arm", "watchdog_timeout_s"], -1.0),
+         "firmware_sim.json", "/arm/watchdog_timeout_s"),
+    # Vision and task.
+    Case("vision: truncated JSON", truncated("vision/vision.json"), "vision/vision.json", "",
+         args=("--vision", "{root}/vision/vision.json")),
+    Case("vision: wrong type", set_json("vision/vision.json", ["needle", "arc_length_m"], [1]),
+         "vision/vision.json", "/needle/arc_length_m", args=("--vision", "{root}/vision/vision.json")),
+    Case("vision: out-of-range number",
+         set_json("vision/vision.json", ["needle", "arc_length_m"], -0.026),
+         "vision/vision.json", "/needle/arc_length_m", args=("--vision", "{root}/vision/vision.json")),
+    Case("task: truncated JSON", truncated("task.json"), "task.json", "", also_run=True,
+         args=("--task", "{root}/task.json")),
+    Case("task: wrong type", set_json("task.json", ["follow", "offset_W_z_m"], "high"),
+         "task.json", "/follow/offset_W_z_m", args=("--task", "{root}/task.json")),
+    Case("task: out-of-range number",
+         set_json("task.json", ["pbvs", "max_speed_m_s"], 1e9),
+         "task.json", "/pbvs/max_speed_m_s", args=("--task", "{root}/task.json")),
+    Case("task: missing file", removed("task.json"), "task.json", "",
+         args=("--task", "{root}/task.json")),
+    # The simulated scene and endoscope.
+    Case("scene: truncated JSON", truncated("sim/scene.json"), "sim/scene.json", "",
+         args=("--scene", "{root}/sim/scene.json")),
+    Case("scene: wrong type", set_json("sim/scene.json", ["workspace", "square_size_m"], True),
+         "sim/scene.json", "/workspace/square_size_m", args=("--scene", "{root}/sim/scene.json")),
+    Case("camera: truncated JSON", truncated("sim/renderer.json"), "sim/renderer.json", "",
+         args=("--camera", "{root}/sim/renderer.json")),
+    Case("camera: out-of-range frame rate", set_json("sim/renderer.json", ["frame_rate_hz"], 0.0),
+         "sim/renderer.json", "/frame_rate_hz", args=("--camera", "{root}/sim/renderer.json")),
+    Case("camera: resolution not the calibration's",
+         set_json("sim/renderer.json", ["resolution_px"], [1280, 720]),
+         "sim/renderer.json", "/resolution_px", also_run=True,
+         args=("--camera", "{root}/sim/renderer.json")),
+    Case("camera model: truncated YAML",
+         replace_text("cameras/sim_endoscope.yaml", "K1: !!opencv-matrix", "K1: [1, 2"),
+         "cameras/sim_endoscope.yaml", None, args=("--camera", "{root}/sim/renderer.json")),
+    # Calibration.
+    Case("stereo: truncated YAML", replace_text("calibration/stereo.yaml", "K1:", "K1: [1, 2\nX:"),
+         "calibration/stereo.yaml", None, also_run=True),
+    Case("stereo: missing key", replace_text("calibration/stereo.yaml", "K2:", "K9:"),
+         "calibration/stereo.yaml", "K2"),
+    Case("X_EW: not a rigid transform",
+         written("calibration/X_EW.yaml",
+                 "%YAML:1.0\nX_EW: !!opencv-matrix\n  rows: 4\n  cols: 4\n  dt: d\n"
+                 "  data: [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n"),
+         "calibration/X_EW.yaml", "X_EW"),
+    Case("X_RW: missing file", removed("calibration/X_RW.yaml"), SYSTEM, "/calibration/X_RW"),
+]
+
+
+def run_needlepick(binary: str, args: list[str], timeout_s: float) -> tuple[int, str, str]:
+    p = subprocess.run([binary, "run", "--listen", "127.0.0.1:0", "--token", "config-test-token"]
+                       + args, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                       timeout=timeout_s)
+    return p.returncode, p.stdout, p.stderr
+
+
+def check_refusal(case: Case, root: pathlib.Path, code: int, out: str) -> list[str]:
+    """What is wrong with a refusal ([] when it is right)."""
+    problems = []
+    if code == 0:
+        problems.append("exit code 0")
+    lines = [l for l in out.splitlines() if l.strip()]
+    if len(lines) != 1:
+        return problems + [f"expected one JSON line on stdout, got {out!r}"]
+    try:
+        err = json.loads(lines[0]).get("error")
+    except json.JSONDecodeError:
+        return problems + [f"stdout is not JSON: {out!r}"]
+    if not isinstance(err, dict):
+        return problems + [f"no error object: {lines[0]}"]
+    if err.get("code") != "config":
+        problems.append(f"code {err.get('code')!r}, expected 'config'")
+    want_file = str(root / case.file)
+    got_file = err.get("file", "")
+    if os.path.normpath(got_file) != os.path.normpath(want_file):
+        problems.append(f"file {got_file!r}, expected {want_file!r}")
+    message = err.get("message", "")
+    if os.path.basename(case.file) not in message:
+        problems.append(f"message does not name {case.file}: {message!r}")
+    if case.field is not None:
+        got_field = err.get("field")
+        if case.field == "":
+            if got_field not in ("", None):
+                problems.append(f"field {got_field!r}, expected the whole file")
+        elif got_field is None or not str(got_field).startswith(case.field):
+            problems.append(f"field {got_field!r}, expected {case.field!r}")
+        elif case.field not in message:
+            problems.append(f"message does not name {case.field}: {message!r}")
+    return problems
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--binary", required=True)
+    ap.add_argument("--config-dir", required=True, help="the shipped config/ directory")
+    ap.add_argument("--timeout", type=float, default=60.0, help="backstop per invocation, s")
+    args = ap.parse_args()
+    binary = os.path.abspath(args.binary)
+    failed: list[str] = []
+    runs = 0
+    with tempfile.TemporaryDirectory(prefix="needlepick_config_test_") as tmp:
+        # The shipped configuration loads (so that each case below fails for its own reason).
+        root = pathlib.Path(tmp) / "ok"
+        shutil.copytree(args.config_dir, root)
+        code, out, err = run_needlepick(binary, ["--check", "--config", str(root / SYSTEM)],
+                                        args.timeout)
+        ok = code == 0 and json.loads(out).get("ok") is True
+        print(f"[{'  OK  ' if ok else ' FAIL '}] the shipped configuration passes run --check", flush=True)
+        if not ok:
+            print(f"         exit {code}: {out.strip()} {err.strip()[-400:]}")
+            failed.append("shipped configuration")
+        for i, case in enumerate(CASES):
+            root = pathlib.Path(tmp) / f"case{i}"
+            shutil.copytree(args.config_dir, root)
+            case.mutate(root)
+            extra = [a.format(root=root) for a in case.args]
+            modes = [["--check"]] + ([[]] if case.also_run else [])
+            for mode in modes:
+                label = f"{case.name} ({'run --check' if mode else 'run'})"
+                runs += 1
+                try:
+                    code, out, err = run_needlepick(
+                        binary, mode + ["--config", str(root / SYSTEM)] + extra, args.timeout)
+                except subprocess.TimeoutExpired:
+                    print(f"[ FAIL ] {label}: no refusal within {args.timeout:.0f} s", flush=True)
+                    failed.append(label)
+                    continue
+                problems = check_refusal(case, root, code, out)
+                if not mode and '"url"' in out:
+                    problems.append("it served before refusing")
+                print(f"[{'  OK  ' if not problems else ' FAIL '}] {label}", flush=True)
+                line = out.strip().splitlines()[-1] if out.strip() else ""
+                print(f"         exit {code}: {line[:300]}", flush=True)
+                if problems:
+                    print("         " + "; ".join(problems), flush=True)
+                    failed.append(label)
+    print(json.dumps({"cases": len(CASES), "invocations": runs, "failed": failed}), flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
