@@ -187,10 +187,19 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     const pipeline::RobotSnapshot& r = runner.robot();
     fresh = fresh || !r.stale;
     if (!r.stale && r.state == OperatingState::kEnabled && r.is_homed && !r.is_busy) break;
+    if (!r.stale && runner.bringup_found_fault()) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   const pipeline::RobotSnapshot& r = runner.robot();
-  if (r.stale || r.state != OperatingState::kEnabled || !r.is_homed) {
+  // An arm found in FAULT (a tripped watchdog, a tracking error before this start) is reported,
+  // not cleared: serve, so that the operator sees it, and let them enable and home it.
+  const bool found_fault = !r.stale && runner.bringup_found_fault();
+  if (found_fault) {
+    warnings.push_back(
+        "the " + backend + " arm was found " + std::string(operating_state_name(r.state)) + " (" +
+        std::string(r.sub_state.data()) + "): left so; enable and home it to start a grasp");
+  }
+  if (!found_fault && (r.stale || r.state != OperatingState::kEnabled || !r.is_homed)) {
     runner.stop();
     const double timeout_s = std::chrono::duration<double>(cfg.robot_io.bringup_timeout).count();
     if (!fresh) {

@@ -3,8 +3,16 @@
 namespace needlepick::control {
 
 void ArmBringup::start(Timestamp now) {
+  phase_ = Phase::kWaiting;
+  answered_ = false;
+  found_fault_ = false;
+  sent_at_ = now;
+}
+
+void ArmBringup::start_after_enable(Timestamp now) {
   phase_ = Phase::kEnabling;
   answered_ = false;
+  found_fault_ = false;
   sent_at_ = now;
 }
 
@@ -13,6 +21,26 @@ std::optional<StateCommand> ArmBringup::step(Timestamp now, const RobotState& st
   const OperatingStateReport& op = state.operating_state;
   const bool enabled = op.state == OperatingState::kEnabled;
   const bool retry_due = now - sent_at_ >= retry_interval_;
+  if (phase_ == Phase::kWaiting) {  // the first look at the arm
+    if (!state.operating_state_received) return std::nullopt;
+    if (op.state == OperatingState::kFault || op.state == OperatingState::kPaused) {
+      found_fault_ = true;
+      phase_ = Phase::kFailed;
+      return std::nullopt;
+    }
+    if (enabled) {
+      phase_ = Phase::kEnabling;  // enabled: home it if needed (below, this same step)
+      answered_ = true;
+    } else {
+      phase_ = Phase::kEnabling;
+      sent_at_ = now;
+      if (op.is_busy) {  // already powering
+        answered_ = true;
+        return std::nullopt;
+      }
+      return StateCommand::kEnable;
+    }
+  }
   if (phase_ == Phase::kEnabling) {
     if (enabled && !op.is_busy) {
       if (op.is_homed) {

@@ -8,9 +8,12 @@
 // ENABLED, HOMING or homed) — both commands are idempotent on the dVRK (an `enable` while
 // powering and a `home` while homing are ignored).
 //
-// What it never does: recover from a fault by itself. An `enable` is repeated only while the
-// arm has not answered at all; once it has, a FAULT or DISABLED ends the bring-up (reported by
-// `failed()`), and so does any other state command from the operator (cancel()).
+// What it never does: recover from a fault by itself. start() sends nothing until it has seen
+// the arm: one found in FAULT (or PAUSED) is left as it is (`found_fault()`: a restarted
+// controller must report a tripped watchdog, not clear it and home the arm); one found ENABLED
+// and homed is left alone. An `enable` is repeated only while the arm has not answered at all;
+// once it has, a FAULT or DISABLED ends the bring-up (`failed()`), and so does any other state
+// command from the operator (cancel()).
 #pragma once
 
 #include <optional>
@@ -27,29 +30,38 @@ class ArmBringup {
   explicit ArmBringup(Duration retry_interval = std::chrono::milliseconds(200))
       : retry_interval_(retry_interval) {}
 
-  /// Starts a bring-up: the caller has just sent `enable` at `now`.
+  /// Starts a bring-up at `now`: the first fresh state decides whether to enable, home, or
+  /// leave the arm alone.
   void start(Timestamp now);
+  /// Starts a bring-up after the caller (the operator) has sent `enable` at `now`.
+  void start_after_enable(Timestamp now);
   /// Ends it without success (the operator sent another state command).
   void cancel() { phase_ = Phase::kIdle; }
 
   /// The state command to send now, if any. Does nothing while the state is stale.
   std::optional<StateCommand> step(Timestamp now, const RobotState& state);
 
-  bool active() const { return phase_ == Phase::kEnabling || phase_ == Phase::kHoming; }
+  bool active() const {
+    return phase_ == Phase::kWaiting || phase_ == Phase::kEnabling || phase_ == Phase::kHoming;
+  }
   bool done() const { return phase_ == Phase::kDone; }
-  /// The arm answered and then faulted or was disabled: the bring-up stopped.
+  /// The bring-up stopped without success: the arm was found in FAULT or PAUSED, or it
+  /// answered and then faulted or was disabled.
   bool failed() const { return phase_ == Phase::kFailed; }
+  /// The arm was in FAULT (or PAUSED) when start() first saw it: left so, for the operator.
+  bool found_fault() const { return found_fault_; }
   /// Commands repeated because the arm had not answered (figures for the reliability notes).
   int retries() const { return retries_; }
 
  private:
-  enum class Phase { kIdle, kEnabling, kHoming, kDone, kFailed };
+  enum class Phase { kIdle, kWaiting, kEnabling, kHoming, kDone, kFailed };
 
   Duration retry_interval_;
   Phase phase_ = Phase::kIdle;
   bool answered_ = false;  // the current request was seen taking effect
   Timestamp sent_at_{0};
   int retries_ = 0;
+  bool found_fault_ = false;
 };
 
 }  // namespace needlepick::control

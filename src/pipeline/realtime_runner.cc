@@ -118,9 +118,6 @@ std::vector<std::string> RealtimeRunner::start() {
     if (Status s = robot_->configure(); !s) warnings_.push_back("robot configure: " + s.message());
     if (Status s = robot_->activate(); !s) warnings_.push_back("robot activate: " + s.message());
   }
-  if (config_.auto_enable) {
-    state_commands_.try_push(StateCommand::kEnable);
-  }
   threads_.emplace_back([this] { control_loop(); });
   threads_.emplace_back([this] { task_loop(); });
   threads_.emplace_back([this] { estimation_loop(); });
@@ -200,16 +197,19 @@ void RealtimeRunner::control_loop() {
     while (const std::optional<StateCommand> c = state_commands_.try_pop()) {
       (void)robot_->state_command(*c);
       if (*c == StateCommand::kEnable && config_.auto_enable) {
-        bringup.start(now);
+        bringup.start_after_enable(now);
       } else if (*c != StateCommand::kHome) {
         bringup.cancel();  // the operator decides now
       }
     }
-    // Enable, then home; each repeated until the arm answers (a lossy link can drop either).
+    // At start, the arm as found decides: enable and home it, or leave a FAULT for the
+    // operator. Each command is repeated until the arm answers (a lossy link can drop it).
+    if (tick == 0 && config_.auto_enable) bringup.start(now);
     if (const std::optional<StateCommand> c = bringup.step(now, state)) {
       (void)robot_->state_command(*c);
       bringup_retries_.store(bringup.retries(), std::memory_order_relaxed);
     }
+    if (bringup.found_fault()) bringup_found_fault_.store(true, std::memory_order_relaxed);
     if (target_.read_if_new(target) && target.seq != last_target_seq) {
       last_target_seq = target.seq;
       if (target.source_stamp.count() > 0 && now > target.source_stamp) {

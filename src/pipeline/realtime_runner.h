@@ -122,7 +122,7 @@ struct PipelineConfig {
   double task_idle_step_s = 0.04;
   RealtimeOptions control_realtime;
   bool lock_memory = false;
-  /// Enable and home the arm at start.
+  /// Enable and home the arm at start (unless it is found in FAULT or PAUSED: left so).
   bool auto_enable = true;
   /// Called by the control thread at the end of every tick with the tick index (tests use it
   /// to count that thread's allocations). Must not block or allocate.
@@ -179,6 +179,9 @@ class RealtimeRunner {
   /// `enable`/`home` commands the bring-up repeated because the arm had not answered (lost on
   /// the link).
   int bringup_retries() const { return bringup_retries_.load(std::memory_order_relaxed); }
+  /// The arm was in FAULT (or PAUSED) when the control thread first saw it, so it was left so
+  /// (never enabled and homed behind the operator's back).
+  bool bringup_found_fault() const { return bringup_found_fault_.load(std::memory_order_relaxed); }
   /// The workspace boards in R when a sim world is present (for the 3D view).
   const std::vector<std::array<Vector3, 4>>& planes_R() const { return planes_R_; }
 
@@ -251,6 +254,7 @@ class RealtimeRunner {
   std::atomic<double> g2s_median_s_{0.0}, g2s_p99_s_{0.0};
   std::atomic<std::uint64_t> g2s_count_{0};
   std::atomic<int> bringup_retries_{0};  // written by the control thread
+  std::atomic<bool> bringup_found_fault_{false};
 
   /// Set by the task thread on `reset` with a sim world: the capture thread starts a fresh
   /// scene (the assistant holds a needle again), so that the next grasp has one to pick up.

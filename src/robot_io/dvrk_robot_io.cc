@@ -161,6 +161,7 @@ bool DvrkRobotIo::apply(const crtk_json::RobotItem& item) {
   // An event without a timestamp cannot be ordered; the dVRK sends it on change only.
   if (op.stamp && !is_newer(newest_operating_state_, *op.stamp)) return false;
   state_.operating_state = op.value;
+  state_.operating_state_received = true;
   return true;
 }
 

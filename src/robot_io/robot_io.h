@@ -69,6 +69,10 @@ struct CartesianState {
 /// Everything a backend knows about the arm after its last read().
 struct RobotState {
   OperatingStateReport operating_state;
+  /// False until the backend has the arm's operating state (the dvrk backend: until an
+  /// operating_state item arrived; other items may come first): before that, operating_state
+  /// is only the default, not what the arm says.
+  bool operating_state_received = false;
   JointState measured_js;
   JointState setpoint_js;
   CartesianState measured_cp;

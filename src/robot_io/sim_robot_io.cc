@@ -80,6 +80,7 @@ void SimRobotIo::refresh_state(Timestamp now) {
     state_.operating_state = arm_.operating_state();
     seen_operating_state_version_ = arm_.operating_state_version();
   }
+  state_.operating_state_received = true;
   state_.measured_js = arm_.measured_js();
   state_.setpoint_js = arm_.setpoint_js();
   state_.measured_cp.X_RK = arm_.measured_cp();

@@ -15,6 +15,7 @@ RobotState arm(OperatingState s, bool homed = false, bool busy = false, bool sta
   r.operating_state.is_homed = homed;
   r.operating_state.is_busy = busy;
   r.stale = stale;
+  r.operating_state_received = true;
   return r;
 }
 
@@ -27,11 +28,15 @@ TEST_CASE("ArmBringup repeats a lost enable and a lost home until the arm answer
   ArmBringup b(milliseconds(200));
   b.start(ms(0));
   const RobotState disabled = arm(OperatingState::kDisabled);
-  CHECK_FALSE(b.step(ms(10), disabled));
-  CHECK_FALSE(b.step(ms(150), arm(OperatingState::kDisabled, false, false, true)));  // stale
-  CHECK(b.step(ms(200), disabled) == StateCommand::kEnable);  // the first one was lost
+  CHECK_FALSE(b.step(ms(5), arm(OperatingState::kDisabled, false, false, true)));  // stale
+  RobotState unknown = disabled;  // fresh joints, but no operating_state item yet
+  unknown.operating_state_received = false;
+  CHECK_FALSE(b.step(ms(8), unknown));
+  CHECK(b.step(ms(10), disabled) == StateCommand::kEnable);  // the first look: DISABLED
+  CHECK_FALSE(b.step(ms(150), disabled));
+  CHECK(b.step(ms(210), disabled) == StateCommand::kEnable);  // the first one was lost
   CHECK_FALSE(b.step(ms(300), disabled));
-  CHECK(b.step(ms(400), disabled) == StateCommand::kEnable);
+  CHECK(b.step(ms(410), disabled) == StateCommand::kEnable);
   CHECK_FALSE(b.step(ms(410), arm(OperatingState::kDisabled, false, true)));  // POWERING
   CHECK(b.step(ms(900), arm(OperatingState::kEnabled)) == StateCommand::kHome);
   CHECK_FALSE(b.step(ms(1000), arm(OperatingState::kEnabled)));
@@ -50,6 +55,24 @@ TEST_CASE("ArmBringup on an arm already enabled and homed sends nothing", "[cont
   CHECK_FALSE(b.step(ms(1), arm(OperatingState::kEnabled, true)));
   CHECK(b.done());
   CHECK(b.retries() == 0);
+}
+
+TEST_CASE("ArmBringup leaves an arm found in FAULT or PAUSED alone", "[control][bringup]") {
+  for (const OperatingState found : {OperatingState::kFault, OperatingState::kPaused}) {
+    ArmBringup b(milliseconds(200));
+    b.start(ms(0));
+    CHECK_FALSE(b.step(ms(10), arm(found)));
+    CHECK(b.failed());
+    CHECK(b.found_fault());
+    CHECK_FALSE(b.step(ms(5000), arm(found)));
+  }
+  SECTION("but an enable from the operator is repeated until the arm answers") {
+    ArmBringup b(milliseconds(200));
+    b.start_after_enable(ms(0));
+    CHECK_FALSE(b.step(ms(10), arm(OperatingState::kFault)));
+    CHECK(b.step(ms(200), arm(OperatingState::kFault)) == StateCommand::kEnable);
+    CHECK_FALSE(b.found_fault());
+  }
 }
 
 TEST_CASE("ArmBringup never recovers from a fault after the arm answered", "[control][bringup]") {
