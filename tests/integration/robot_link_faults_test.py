@@ -22,6 +22,9 @@ Checks:
                      within encoder noise once settled). A restarted `needlepick` must come up
                      with the task IDLE, report the arm's real state and joints, and never move
                      it or resume the grasp on its own (status polled for a few seconds).
+  restart_on_faulted_arm
+                     the arm faults while no controller runs; a started `needlepick` reports the
+                     FAULT and leaves it (no enable, no homing, no motion; start_grasp refused).
 
 Nothing here asserts how fast anything is (the machines are small and shared): timeouts are
 backstops only. Figures (grasp outcomes, staleness, drift in rad/m, restart-to-ready time) are
@@ -170,6 +173,14 @@ class ArmProbe:
                 self.operating_states.append(value)
         for series in self.items.values():
             series.sort(key=lambda s: s[0])
+
+    def send(self, item: dict) -> None:
+        self.sock.sendto(json.dumps(item).encode(), self.target)
+
+    def clear(self) -> None:
+        for series in self.items.values():
+            series.clear()
+        self.operating_states.clear()
 
     def close(self) -> None:
         self.sock.close()
@@ -475,6 +486,70 @@ async def kill9_mid_grasp(args, children: Children, figures: dict, tmp: pathlib.
     expect(rc == 0, f"restarted needlepick exit code on SIGTERM: {rc}")
 
 
+async def restart_on_faulted_arm(args, children: Children, figures: dict,
+                                 tmp: pathlib.Path) -> None:
+    """The arm faults while no controller runs (here: a probe's servo_jp jump trips the
+    tracking-error limit). A (re)started `needlepick` must report the FAULT and leave it: no
+    enable, no homing, no motion, the task IDLE and start_grasp refused."""
+    port = free_udp_port()
+    sim = children.add(FirmwareSim(args.firmware_sim, port, ["--seed", "4"]))
+    config = write_dvrk_config(tmp, args.config_dir, port)
+    server, _ = await start_server(args, children, config)
+    server.proc.kill()
+    await asyncio.to_thread(server.proc.wait, 10)
+    probe = ArmProbe(port)
+    try:
+        await asyncio.to_thread(probe.collect, 0.5)
+        expect(len(probe.items["measured_js"]) > 0, "no measured_js from firmware_sim")
+        q = probe.items["measured_js"][-1][1]
+        goal = [q[0] + 1.0] + q[1:]  # twice the yaw tracking tolerance in one step
+        probe.send({"servo_jp": {"Goal": goal}})
+        await asyncio.to_thread(probe.collect, 1.5)
+        expect(probe.operating_states and probe.operating_states[-1]["State"] == "FAULT",
+               f"the arm did not fault: {probe.operating_states[-1:]}")
+        probe.clear()
+        await asyncio.to_thread(probe.collect, 1.0)  # the faulted arm, at rest
+    finally:
+        probe.close()
+    arm_state = probe.operating_states[-1]
+    held = probe.items["measured_js"][-1][1]
+    note(f"arm faulted with no controller: {arm_state['State']} ({arm_state.get('SubState')!r})")
+    server2, ready_s = await start_server(args, children, config)
+    warnings = server2.info.get("warnings", [])
+    note(f"restarted: ready after {ready_s:.2f} s; warnings {warnings}")
+    client = await api.RpcClient.connect(server2.ws_url, "faulted")
+    try:
+        await client.authenticate(server2.token)
+        worst = [0.0] * 6
+        seen_states: set = set()
+        seen_arm: set = set()
+        deadline = time.monotonic() + args.observe_s
+        while time.monotonic() < deadline:
+            st = await asyncio.to_thread(api.http_status, server2.port)
+            seen_states.add(st["task_state"])
+            seen_arm.add(st["operating_state"]["state"])
+            worst = [max(w, d) for w, d in zip(worst, max_abs_diff(st["measured_js"]["position"], held))]
+            await asyncio.sleep(0.1)
+        refused = await client.call("start_grasp")
+    finally:
+        await client.close()
+    rc = await asyncio.to_thread(server2.stop)
+    await asyncio.to_thread(sim.stop)
+    note(f"over {args.observe_s:.0f} s: task states {sorted(seen_states)}, arm states "
+         f"{sorted(seen_arm)}, largest joint offset {fmt(worst)}; start_grasp -> "
+         f"{refused.get('error', refused.get('result'))}")
+    figures["restart_on_faulted_arm"] = {
+        "arm": arm_state, "restart_to_ready_s": round(ready_s, 2), "warnings": warnings,
+        "task_states": sorted(seen_states), "arm_states": sorted(seen_arm),
+        "max_joint_offset": worst}
+    expect(any("FAULT" in w for w in warnings), f"the start-up line does not report the FAULT: {warnings}")
+    expect(seen_arm == {"FAULT"}, f"the restarted controller changed the arm's state: {sorted(seen_arm)}")
+    expect(seen_states == {"IDLE"}, f"the task left IDLE: {sorted(seen_states)}")
+    expect(within(worst, HOLD_TOLERANCE), f"the faulted arm moved after the restart: {fmt(worst)}")
+    api.expect_error(refused, api.REFUSED_FOR_SAFETY, "start_grasp on a faulted arm")
+    expect(rc == 0, f"exit code on SIGTERM: {rc}")
+
+
 async def run_all(args, runner: Runner, children: Children, tmp: pathlib.Path) -> None:
     if "lossy_link_grasps" in args.checks:
         await runner.check("lossy_link_grasps", lossy_link_grasps(args, children, runner.figures, tmp))
@@ -483,6 +558,9 @@ async def run_all(args, runner: Runner, children: Children, tmp: pathlib.Path) -
                            bringup_over_lossy_commands(args, children, runner.figures, tmp))
     if "kill9_mid_grasp" in args.checks:
         await runner.check("kill9_mid_grasp", kill9_mid_grasp(args, children, runner.figures, tmp))
+    if "restart_on_faulted_arm" in args.checks:
+        await runner.check("restart_on_faulted_arm",
+                           restart_on_faulted_arm(args, children, runner.figures, tmp))
 
 
 def main() -> int:
@@ -494,7 +572,8 @@ def main() -> int:
     ap.add_argument("--loss", type=float, default=DEFAULT_LOSS,
                     help="drop, duplicate and reorder probability, each direction (0: a baseline)")
     ap.add_argument("--observe-s", type=float, default=4.0, help="observation after kill/restart, s")
-    ap.add_argument("--checks", default="lossy_link_grasps,bringup_over_lossy_commands,kill9_mid_grasp")
+    ap.add_argument("--checks", default="lossy_link_grasps,bringup_over_lossy_commands,"
+                    "kill9_mid_grasp,restart_on_faulted_arm")
     ap.add_argument("--timeout", type=float, default=540.0, help="hard overall limit, s")
     args = ap.parse_args()
     args.binary = os.path.abspath(args.binary)
