@@ -120,11 +120,11 @@ std::uint16_t DvrkRobotIo::local_port() const {
 
 bool DvrkRobotIo::is_newer(std::optional<Timestamp>& newest, Timestamp stamp) {
   if (newest && stamp == *newest) {
-    ++protocol_.duplicates;
+    ++counters_.duplicates;
     return false;
   }
   if (newest && stamp < *newest) {
-    ++protocol_.out_of_order;
+    ++counters_.out_of_order;
     return false;
   }
   newest = stamp;
@@ -161,6 +161,7 @@ bool DvrkRobotIo::apply(const crtk_json::RobotItem& item) {
   // An event without a timestamp cannot be ordered; the dVRK sends it on change only.
   if (op.stamp && !is_newer(newest_operating_state_, *op.stamp)) return false;
   state_.operating_state = op.value;
+  state_.operating_state_received = true;
   return true;
 }
 

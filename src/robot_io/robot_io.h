@@ -69,6 +69,10 @@ struct CartesianState {
 /// Everything a backend knows about the arm after its last read().
 struct RobotState {
   OperatingStateReport operating_state;
+  /// False until the backend has the arm's operating state (the dvrk backend: until an
+  /// operating_state item arrived; other items may come first): before that, operating_state
+  /// is only the default, not what the arm says.
+  bool operating_state_received = false;
   JointState measured_js;
   JointState setpoint_js;
   CartesianState measured_cp;
@@ -92,6 +96,11 @@ struct RobotIoCounters {
   std::uint64_t messages_received = 0;
   std::uint64_t messages_rejected = 0;  // malformed, oversized, wrong length, non-finite
   std::uint64_t stale_transitions = 0;
+  /// State items ignored because one of the same kind with the same robot timestamp was
+  /// applied (duplicated datagrams), or a newer one was (reordered datagrams). Backends that
+  /// cannot see duplication or reordering keep 0.
+  std::uint64_t duplicates = 0;
+  std::uint64_t out_of_order = 0;
 };
 
 class RobotIo {
