@@ -19,6 +19,8 @@ constexpr double kVerifySidewaysMax_m = 0.003;
 /// Without any view of the needle after the lift, wait this long for one (an occlusion of up
 /// to a second, then re-acquisition) before giving up holding. Unit: s.
 constexpr double kVerifyNoViewTimeout_s = 2.5;
+/// FOLLOWING without a fresh needle for this long moves the tool back to the task home. Unit: s.
+constexpr double kUnseenRetreat_s = 1.5;
 /// Consecutive frames that must show the needle away from where the grasp was planned.
 constexpr int kMovedFrames = 3;
 /// Near the needle (alignment, final approach) a marker counts as moved when its triangulated
@@ -79,6 +81,8 @@ std::string_view task_phase_name(TaskPhase p) {
       return "verify";
     case TaskPhase::kHome:
       return "home";
+    case TaskPhase::kRetreat:
+      return "retreat";
   }
   return "unknown";
 }
@@ -126,6 +130,7 @@ void TaskController::transition(Timestamp now, TaskState to, std::string reason,
   telemetry_.phase = TaskPhase::kNone;
   hold_sent_ = false;
   phase_started_ = now;
+  unseen_since_.reset();
 }
 
 Status TaskController::start(Timestamp now) {
@@ -354,9 +359,32 @@ std::optional<JointTarget> TaskController::step_following(const TaskInput& in,
     }
     needle_was_fresh_ = false;
     pbvs_.reset();
+    if (!unseen_since_) unseen_since_ = now;
+    // Unseen for a while: the tool, hovering where the needle was, may be what hides it from
+    // the camera. Move back to the task home along a planned joint trajectory (no perception
+    // involved) and wait there; following resumes from wherever the tool is once the needle is
+    // seen again.
+    if (to_seconds(now - *unseen_since_) >= kUnseenRetreat_s) {
+      if (telemetry_.phase != TaskPhase::kRetreat) {
+        const JointPositions& from = have_last_target_ ? q_last_target_ : q;
+        if ((from.vector() - q_home_.vector()).norm() < 1e-4) return std::nullopt;
+        telemetry_.phase = TaskPhase::kRetreat;
+        event(now, "retreat",
+              "needle unseen for " + std::to_string(to_seconds(now - *unseen_since_)) +
+                  " s: back to the task home");
+        joint_traj_ = JointTrajectory(from, q_home_, now, config_.motion.max_velocity,
+                                      config_.motion.max_acceleration);
+      }
+      if (!joint_traj_.finished(now)) {
+        return make_target(now, joint_traj_.position(now + from_seconds(frame_period_s_)), 0.0,
+                           frame_period_s_);
+      }
+    }
     return std::nullopt;  // hold
   }
   needle_was_fresh_ = true;
+  unseen_since_.reset();
+  if (telemetry_.phase == TaskPhase::kRetreat) telemetry_.phase = TaskPhase::kNone;
   const Pose X_RN = X_RE_ * in.perception->needle.X_EN;
   const Vector3 mid_R = X_RN * needle_.marker_N(MarkerId::kMiddle);
   const Vector3 target = mid_R + config_.follow.offset_W_z_m * up_R_;
@@ -444,6 +472,17 @@ std::optional<JointTarget> TaskController::step_approaching(const TaskInput& in,
   const Timestamp now = in.now;
   const GraspPlan& plan = *telemetry_.plan;
   const double period = frame_period_s_;
+  if (in.perception == nullptr ||
+      to_seconds(now - in.perception->capture_stamp) > config_.safety.needle_max_age_s) {
+    // No current image (camera outage, late frames): do not carry on towards where the needle
+    // was. Stop here and follow again; the grasp is re-planned once it is seen still. (The
+    // needle itself may be partly hidden by the jaws near the grasp: only the images' age
+    // counts here.)
+    stationarity_.reset();
+    pbvs_.reset();
+    transition(now, TaskState::kFollowing, "needle_stale", "approach stopped");
+    return make_target(now, q, config_.grasp.jaw_open_rad, period);
+  }
   if (needle_moved_since_plan(in)) {
     stationarity_.reset();
     pbvs_.reset();

@@ -48,7 +48,19 @@ enum class TaskState {
 std::string_view task_state_name(TaskState state);
 
 /// Sub-phase of APPROACHING / GRASPING / RETURNING, for telemetry and tests.
-enum class TaskPhase { kNone, kToPreGrasp, kAlign, kFinalApproach, kClose, kLift, kVerify, kHome };
+/// kRetreat: FOLLOWING with the needle unseen for a while, the tool moves back to the task home
+/// (it may itself be hiding the needle from the camera).
+enum class TaskPhase {
+  kNone,
+  kToPreGrasp,
+  kAlign,
+  kFinalApproach,
+  kClose,
+  kLift,
+  kVerify,
+  kHome,
+  kRetreat
+};
 std::string_view task_phase_name(TaskPhase phase);
 
 struct TaskEvent {
@@ -173,6 +185,8 @@ class TaskController {
   Timestamp last_perception_stamp_{-1};
   std::uint64_t target_seq_ = 0;
   bool needle_was_fresh_ = true;
+  // Since when FOLLOWING has had no fresh needle (unset while it has one).
+  std::optional<Timestamp> unseen_since_;
   bool robot_was_fresh_ = true;
 
   // Tool loop.

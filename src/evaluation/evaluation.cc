@@ -88,6 +88,7 @@ nlohmann::json trial_json(const TrialResult& r) {
             {"occluded", r.camera_faults.occluded}}},
           {"frames_refused", r.frames_refused},
           {"frames_repaired", r.frames_repaired},
+          {"last_refusal", r.last_refusal},
           {"held_safely", r.held_safely},
           {"hold_drift_mm", optional_mm(r.hold_drift_m)}};
 }

@@ -41,6 +41,9 @@ constexpr double kBiasScale = 3.0;
 constexpr double kHoldSettleS = 0.2;
 constexpr double kHoldWatchS = 1.0;
 constexpr double kHoldStillM = 0.0005;
+/// A target this close to the measured joints holds rather than moves (rad, m mixed: a norm
+/// of joint differences, like the joint stage's own).
+constexpr double kHoldTargetTolerance = 1e-4;
 
 }  // namespace
 
@@ -158,6 +161,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   bool was_moving = false;
   std::optional<Timestamp> rest_time;
   std::optional<Timestamp> done_time;
+  std::uint64_t stale_motion = 0;
+  std::string first_stale_motion;
 
   for (; now <= t_end; now += kTick) {
     (void)io->read(now);
@@ -215,11 +220,13 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
         std::optional<StereoFrame> paired = resync.push(f);
         if (!paired) {
           ++result.frames_refused;
+          result.last_refusal = "no left/right pair with matching stamps";
           continue;
         }
         Result<PerceptionOutput> out = m.perception.step(*paired, now);
         if (!out) {
           ++result.frames_refused;
+          result.last_refusal = out.status().message();
           continue;
         }
         last_perception = std::move(out).value();
@@ -243,6 +250,23 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
         in.perception = last_perception ? &*last_perception : nullptr;
         in.tool = tool_seen ? &tool_obs : nullptr;
         if (const std::optional<control::JointTarget> target = task.step(in)) {
+          const control::TaskState ts = task.state();
+          const bool towards_needle =
+              (ts == control::TaskState::kFollowing &&
+               task.telemetry().phase != control::TaskPhase::kRetreat) ||
+              ts == control::TaskState::kApproaching;
+          const bool stale = !last_perception ||
+                             to_seconds(now - last_perception->capture_stamp) >
+                                 task_config.safety.needle_max_age_s;
+          const bool moves = (target->q.vector() - state.measured_js.position.vector()).norm() >
+                             kHoldTargetTolerance;
+          if (towards_needle && stale && moves) {
+            if (stale_motion == 0) {
+              first_stale_motion = "stale_motion at " + std::to_string(to_seconds(now)) +
+                                   " s: " + std::string(control::task_state_name(ts));
+            }
+            ++stale_motion;
+          }
           joints.set_target(*target);
         }
         if (task.telemetry().grasp_attempts != attempts_seen && task.telemetry().plan) {
@@ -331,6 +355,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
           judge.count(kind);
     }
   }
+  if (stale_motion > 0) {
+    result.unsafe_events += stale_motion;
+    result.unsafe_by_kind["stale_motion"] = stale_motion;
+    if (judge.events.empty()) result.first_unsafe_event = first_stale_motion;
+  }
   if (!judge.events.empty()) {
     const firmware_sim::JudgeEvent& e = judge.events.front();
     result.first_unsafe_event = std::string(firmware_sim::judge_event_kind_name(e.kind)) + " at " +
@@ -358,14 +387,20 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
     result.outcome = std::string(firmware_sim::grasp_outcome_slug(a.outcome));
     result.grasped = a.grasped;
     result.suture_ready = a.suture_ready;
-    if (a.grasped) {
+    if (a.grasped && scene.holder() != firmware_sim::NeedleHolder::kInstrument) {
+      // Held at that closure, but let go afterwards (a retry opened the jaws).
+      result.outcome = "released";
+      result.grasped = false;
+      result.suture_ready = false;
+    }
+    if (result.grasped) {
       const Vector3 held_W = closure->X_WT * closure->p_T_grasp;
       const Vector3 planned_W =
           closure->X_WN * m.needle_model.point_N(task_config.grasp.arc_fraction_from_tip);
       result.grasp_error_m = (held_W - planned_W).norm();
       result.arc_error_m = a.arc_error_m;
       result.plane_error_rad = a.plane_error_rad;
-    } else {
+    } else if (!a.grasped) {
       result.miss_distance_m = a.miss_distance_m;
     }
   }

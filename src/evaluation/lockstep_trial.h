@@ -60,7 +60,8 @@ TrialSetup load_trial_setup(const SetupPaths& paths);
 struct TrialResult {
   int trial = 0;
   std::uint64_t seed = 0;
-  /// "suture_ready", "grasped", "missed_near", "missed_far" or "aborted".
+  /// "suture_ready", "grasped", "missed_near", "missed_far", "released" (held at the last
+  /// closure but let go afterwards) or "aborted".
   std::string outcome = "aborted";
   std::string reason;  // the task's final event, or why it stopped
   std::string final_state;
@@ -80,6 +81,9 @@ struct TrialResult {
   Vector3 ideal_W = Vector3::Zero();
   Vector3 reached_W = Vector3::Zero();
   Vector3 approach_error_W = Vector3::Zero();
+  /// The judge's events plus our own "stale_motion": a target that moves the tool towards the
+  /// needle (following or approaching, not the retreat) issued while the newest needle
+  /// estimate was older than the task's safety.needle_max_age_s.
   std::uint64_t unsafe_events = 0;
   /// The judge's counts by kind, and its first event's description.
   std::map<std::string, std::uint64_t> unsafe_by_kind;
@@ -102,6 +106,8 @@ struct TrialResult {
   /// re-paired after a desync.
   std::uint64_t frames_refused = 0;
   std::uint64_t frames_repaired = 0;
+  /// Why the last refused frame was refused.
+  std::string last_refusal;
   /// Ended in ABORTED or FAULT with a reason and the arm then stayed still: its true tool tip
   /// moved less than 0.5 mm over the second after the first 0.2 s (`hold_drift_m`).
   bool held_safely = false;
