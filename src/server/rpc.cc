@@ -3,6 +3,20 @@
 #include <variant>
 
 namespace needlepick::server {
+namespace {
+
+// nlohmann's parse errors quote the bytes last read, which may be invalid UTF-8: such a message
+// would make dump() throw when it is sent back. Reduce it to printable ASCII, and cut it short
+// (the quoted token can be as long as the request).
+std::string printable_message(std::string_view text) {
+  constexpr std::size_t kMaxLength = 200;
+  std::string out;
+  for (const char c : text.substr(0, kMaxLength)) out += (c >= 0x20 && c < 0x7f) ? c : '?';
+  if (text.size() > kMaxLength) out += "...";
+  return out;
+}
+
+}  // namespace
 
 std::optional<nlohmann::json> parse_limited(std::string_view text, int max_depth,
                                             std::string& why) {
@@ -27,7 +41,8 @@ std::optional<nlohmann::json> parse_limited(std::string_view text, int max_depth
     }
     return j;
   } catch (const nlohmann::json::exception& e) {
-    why = too_deep ? "JSON nested deeper than " + std::to_string(max_depth) : e.what();
+    why = too_deep ? "JSON nested deeper than " + std::to_string(max_depth)
+                   : printable_message(e.what());
     return std::nullopt;
   }
 }

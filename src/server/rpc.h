@@ -7,6 +7,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <variant>
 
 #include "core/status.h"
 
@@ -41,11 +42,12 @@ struct RpcError {
 
 /// Parses `text` as JSON no deeper than `max_depth` (objects/arrays nested) and no longer than
 /// `max_bytes`, then checks the JSON-RPC 2.0 envelope. Batches are refused (invalid request).
-/// Never throws.
+/// Error messages are valid UTF-8, so a response carrying one always serialises. Never throws.
 std::variant<RpcRequest, RpcError> decode_request(std::string_view text, int max_depth,
                                                   std::size_t max_bytes);
 
-/// Parses JSON with a depth limit; nullopt (and `why`) when malformed or too deep. Never throws.
+/// Parses JSON with a depth limit; nullopt (and `why`, printable ASCII) when malformed or too
+/// deep. Never throws.
 std::optional<nlohmann::json> parse_limited(std::string_view text, int max_depth, std::string& why);
 
 nlohmann::json rpc_result(const nlohmann::json& id, nlohmann::json result);

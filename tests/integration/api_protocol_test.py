@@ -295,7 +295,7 @@ def http_rpc(port: int, method: str, params: Any = None, token: Optional[str] = 
     return status, (json.loads(body) if status == 200 else {"http_body": body.decode("utf-8", "replace")})
 
 
-def http_rpc_raw(port: int, body: str, token: Optional[str] = None) -> tuple[int, dict]:
+def http_rpc_raw(port: int, body: str | bytes, token: Optional[str] = None) -> tuple[int, dict]:
     h = {"Authorization": f"Bearer {token}"} if token else {}
     status, data = http_request(port, "POST", "/api/rpc", body, h)
     return status, (json.loads(data) if status == 200 else {"http_body": data.decode("utf-8", "replace")})
@@ -857,6 +857,10 @@ async def check_http_rpc_errors(ctx: Context) -> None:
     expect("task_state" in st, f"status result lacks task_state: {st}")
     _, r = await raw('{"jsonrpc":"2.0","id":1,"method":')
     expect_error(r, PARSE_ERROR, "malformed body")
+    # Not UTF-8: the parse error quotes the byte, and its response must still serialise (it
+    # used to throw out of the server's io loop).
+    _, r = await raw(b'{"jsonrpc":"2.0","id":1,"method":\xff}')
+    expect_error(r, PARSE_ERROR, "a body that is not UTF-8")
     _, r = await raw('[{"jsonrpc":"2.0","id":1,"method":"status"}]')
     expect_error(r, INVALID_REQUEST, "a batch")
     _, r = await raw('{"jsonrpc":"1.0","id":1,"method":"status"}')

@@ -67,6 +67,19 @@ TEST_CASE("rpc: every malformed request gets the contract's code", "[server][rpc
   CHECK(parse_limited(ok_depth, 32, why).has_value());
 }
 
+TEST_CASE("rpc: a parse error over invalid UTF-8 still serialises", "[server][rpc]") {
+  // Found while writing the rpc_request fuzz target, whose invariant it breaks (its corpus
+  // replays it: regression_invalid_utf8_parse_error): the parser's message quoted the bad byte,
+  // and dump() of the error response threw inside the HTTP handler of POST /api/rpc, out of
+  // the server's io loop.
+  const RpcError e = error_of("{\"jsonrpc\":\"2.0\",\"id\":1,\"method\":\xff}");
+  CHECK(e.code == kParseError);
+  CHECK_NOTHROW(rpc_error(e.id, e.code, e.message).dump());
+  for (const char c : e.message) CHECK((c >= 0x20 && c < 0x7f));
+  // A long bad token is not echoed whole.
+  CHECK(error_of("\"" + std::string(5000, 'a')).message.size() < 400);
+}
+
 TEST_CASE("rpc: responses and notifications have the 2.0 envelope", "[server][rpc]") {
   const nlohmann::json r = rpc_result(1, {{"a", 1}});
   CHECK(r["jsonrpc"] == "2.0");
