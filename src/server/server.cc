@@ -13,6 +13,7 @@
 #include <sstream>
 #include <variant>
 
+#include "server/foxglove_protocol.h"
 #include "server/rpc.h"
 #include "server/telemetry_json.h"
 
@@ -89,30 +90,6 @@ struct Outgoing {
   std::shared_ptr<const std::string> data;
   bool binary = false;
   bool telemetry = false;
-};
-
-// Foxglove channels (JSON encoding; schema names after Foxglove's schemas where one fits).
-struct FoxgloveChannel {
-  int id;
-  const char* topic;
-  const char* schema_name;
-  const char* schema;
-};
-const FoxgloveChannel kFoxgloveChannels[] = {
-    {1, "/camera/left/image", "foxglove.CompressedImage",
-     R"({"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"data":{"type":"string","contentEncoding":"base64"},"format":{"type":"string"}}})"},
-    {2, "/camera/left/annotations", "foxglove.ImageAnnotations",
-     R"({"type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array"},"texts":{"type":"array"}}})"},
-    {3, "/tf", "foxglove.FrameTransforms",
-     R"({"type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object"},"rotation":{"type":"object"}}}}}})"},
-    {4, "/needle/pose", "foxglove.PoseInFrame",
-     R"({"type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}}}})"},
-    {5, "/log", "foxglove.Log",
-     R"({"type":"object","properties":{"timestamp":{"type":"object"},"level":{"type":"integer"},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer"}}})"},
-    {6, "/robot", "needlepick.RobotState", R"({"type":"object"})"},
-    {7, "/task", "needlepick.Task", R"({"type":"object"})"},
-    {8, "/needle", "needlepick.Needle", R"({"type":"object"})"},
-    {9, "/timing", "needlepick.Timing", R"({"type":"object"})"},
 };
 
 nlohmann::json pose_json(const Pose& X) {
@@ -378,7 +355,7 @@ class Session : public std::enable_shared_from_this<Session> {
                {"metadata", {{"backend", server_->context.backend}}},
                {"sessionId", std::to_string(id_)}});
     nlohmann::json channels = nlohmann::json::array();
-    for (const FoxgloveChannel& c : kFoxgloveChannels) {
+    for (const FoxgloveChannel& c : foxglove_channels()) {
       channels.push_back({{"id", c.id},
                           {"topic", c.topic},
                           {"encoding", "json"},
@@ -403,44 +380,34 @@ class Session : public std::enable_shared_from_this<Session> {
       status(1, "rate limited");
       return;
     }
-    std::string why;
-    const std::optional<nlohmann::json> j =
-        parse_limited(text, server_->config.max_json_depth, why);
-    if (!j || !j->is_object() || !j->contains("op") || !(*j)["op"].is_string()) {
+    const FoxgloveClientMessage message =
+        decode_foxglove_message(text, server_->config.max_json_depth);
+    if (const auto* bad = std::get_if<FoxgloveMalformed>(&message)) {
       ++server_->stats.rejected;
-      status(2, "malformed message: " + (why.empty() ? std::string("no \"op\"") : why));
-      return;
-    }
-    const std::string op = (*j)["op"];
-    try {
-      if (op == "subscribe") {
-        for (const nlohmann::json& s : j->at("subscriptions")) {
-          const auto sid = s.at("id").get<std::uint32_t>();
-          const int channel = s.at("channelId").get<int>();
-          bool known = false;
-          for (const FoxgloveChannel& c : kFoxgloveChannels) known = known || c.id == channel;
-          if (!known) {
-            status(1, "unknown channel " + std::to_string(channel));
-            continue;
-          }
-          fox_subscriptions[sid] = channel;
-          // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
-          subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
-          subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
-          // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
-          subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
-          subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
-        }
-      } else if (op == "unsubscribe") {
-        for (const nlohmann::json& sid : j->at("subscriptionIds")) {
-          fox_subscriptions.erase(sid.get<std::uint32_t>());
-        }
-      } else {
-        status(1, "unsupported op \"" + op + "\"");
+      status(2, bad->message);
+    } else if (const auto* subscribe = std::get_if<FoxgloveSubscribe>(&message)) {
+      for (const std::uint32_t channel : subscribe->unknown_channels) {
+        status(1, "unknown channel " + std::to_string(channel));
       }
-    } catch (const nlohmann::json::exception& e) {
-      ++server_->stats.rejected;
-      status(2, std::string("malformed ") + op + ": " + e.what());
+      for (const FoxgloveSubscribe::Subscription& s : subscribe->subscriptions) {
+        if (fox_subscriptions.size() >= kMaxFoxgloveSubscriptions &&
+            !fox_subscriptions.contains(s.id)) {
+          ++server_->stats.rejected;
+          status(2, "more than " + std::to_string(kMaxFoxgloveSubscriptions) +
+                        " subscriptions: unsubscribe first");
+          break;
+        }
+        fox_subscriptions[s.id] = s.channel_id;
+      }
+      if (!subscribe->subscriptions.empty()) {
+        // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
+        subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
+        subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
+      }
+    } else if (const auto* unsubscribe = std::get_if<FoxgloveUnsubscribe>(&message)) {
+      for (const std::uint32_t sid : unsubscribe->subscription_ids) fox_subscriptions.erase(sid);
+    } else {
+      status(1, "unsupported op \"" + std::get<FoxgloveUnsupported>(message).op + "\"");
     }
   }
 
@@ -884,7 +851,7 @@ void Server::Impl::on_tick() {
         continue;
       }
       for (const auto& [sid, channel] : s->fox_subscriptions) {
-        if (channel != 5) continue;
+        if (channel != kFoxgloveLogChannel) continue;
         const nlohmann::json log = {{"timestamp", foxglove_time(wall_ns())},
                                     {"level", 2},
                                     {"message", message},
@@ -938,7 +905,7 @@ void Server::Impl::on_tick() {
     const std::uint64_t ns = wall_ns();
     nlohmann::json j;
     switch (channel) {
-      case 1: {
+      case kFoxgloveImageChannel: {
         const nlohmann::json cam = camera_json(frame, perception, task);
         j = {{"timestamp", foxglove_time(ns)},
              {"frame_id", "E"},
@@ -946,7 +913,7 @@ void Server::Impl::on_tick() {
              {"data", cam.value("left_jpeg", "")}};
         break;
       }
-      case 2: {
+      case kFoxgloveAnnotationsChannel: {
         nlohmann::json circles = nlohmann::json::array();
         if (perception.valid) {
           for (const StereoMarkerObservation& mk : perception.output.observation.markers) {
@@ -1007,8 +974,10 @@ void Server::Impl::on_tick() {
       if (!s->due("fox", now)) continue;
       const bool camera_due = s->due("fox_camera", now);  // once per tick for both channels
       for (const auto& [sid, channel] : s->fox_subscriptions) {
-        if (channel == 5) continue;  // log: sent with the events
-        if ((channel == 1 || channel == 2) && !camera_due) continue;
+        if (channel == kFoxgloveLogChannel) continue;  // sent with the events
+        const bool camera =
+            channel == kFoxgloveImageChannel || channel == kFoxgloveAnnotationsChannel;
+        if (camera && !camera_due) continue;
         const std::string& payload = fox_text(channel);
         std::string bytes(1 + 4 + 8, '\0');
         bytes[0] = 0x01;

@@ -1455,14 +1455,28 @@ async def check_foxglove_malformed(ctx: Context) -> None:
                               ("subscribe to an unknown channel",
                                json.dumps({"op": "subscribe", "subscriptions": [{"id": 5, "channelId": 9999}]})),
                               ("an unsupported op", json.dumps({"op": "no_such_op"})),
+                              ("a float subscription id",
+                               json.dumps({"op": "subscribe", "subscriptions": [{"id": 1e20, "channelId": 3}]})),
+                              ("65 subscriptions in one message",
+                               json.dumps({"op": "subscribe", "subscriptions": [
+                                   {"id": i, "channelId": 7} for i in range(65)]})),
                               ("100-deep nesting", "[" * 100 + "]" * 100)]:
             await ws.send(message)
             status = await fox_recv_json(ws)
             expect(status.get("op") == "status", f"{what} should give a status op, got {status}")
+        # A session holds at most 64 subscriptions.
+        for first in (0, 64):
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": first + i, "channelId": 7} for i in range(64)]}))
+        status = await fox_recv_json(ws)
+        expect(status.get("op") == "status" and "more than 64" in status.get("message", ""),
+               f"the 65th subscription of a session should give a status op, got {status}")
+        await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": list(range(128))}))
         await ws.send(os.urandom(64))
         status = await fox_recv_json(ws)
         expect(status.get("op") == "status", f"a binary client message should give a status op, got {status}")
-        note("malformed, unknown op/channel, deep nesting, binary → status; connection kept")
+        note("malformed, unknown op/channel, float id, too many subscriptions, deep nesting, binary "
+             "→ status; connection kept")
     finally:
         await ws.close()
 
