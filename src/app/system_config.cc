@@ -1,5 +1,7 @@
 #include "app/system_config.h"
 
+#include <system_error>
+
 #ifndef NEEDLEPICK_CONFIG_DIR
 #error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
 #endif
@@ -11,7 +13,10 @@ std::filesystem::path default_system_config_path() {
 }
 
 SystemConfig load_system_config(const std::filesystem::path& path) {
-  const nlohmann::json doc = load_json_file(path);
+  return parse_system_config(load_json_file(path), path);
+}
+
+SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesystem::path& path) {
   ConfigReader root(doc, path.string());
   root.check_header("system.schema.json", 1);
   SystemConfig cfg;
@@ -19,7 +24,10 @@ SystemConfig load_system_config(const std::filesystem::path& path) {
   const std::filesystem::path dir = path.parent_path();
   ConfigReader robot = root.object("robot");
   cfg.kinematics_file = dir / robot.string("kinematics", "robot/psm_lnd400006.json");
-  if (!std::filesystem::exists(cfg.kinematics_file)) {
+  // The error_code overloads: a name the file system refuses (too long, no permission) is a
+  // missing file here, where exists(path) would throw filesystem_error.
+  std::error_code ec;
+  if (!std::filesystem::exists(cfg.kinematics_file, ec)) {
     robot.fail("kinematics", "file " + cfg.kinematics_file.string() + " does not exist");
   }
   robot.finish();
@@ -29,7 +37,7 @@ SystemConfig load_system_config(const std::filesystem::path& path) {
   ConfigReader calibration = root.object("calibration");
   auto calibration_file = [&](const char* key) {
     const std::filesystem::path file = dir / calibration.string(key);
-    if (!std::filesystem::exists(file)) {
+    if (!std::filesystem::exists(file, ec)) {
       calibration.fail(key, "file " + file.string() + " does not exist");
     }
     return file;

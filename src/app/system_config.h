@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/config.h"
@@ -36,6 +37,9 @@ struct SystemConfig {
 };
 
 SystemConfig load_system_config(const std::filesystem::path& path);
+/// Same, from the parsed document of the file at `path` (relative paths resolve against its
+/// directory, and the files named must exist). Throws ConfigError.
+SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesystem::path& path);
 std::filesystem::path default_system_config_path();
 
 }  // namespace needlepick::app

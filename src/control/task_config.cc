@@ -89,8 +89,11 @@ std::filesystem::path default_task_config_path() {
 }
 
 TaskConfig load_task_config(const std::filesystem::path& path) {
-  const nlohmann::json doc = load_json_file(path);
-  ConfigReader root(doc, path.string());
+  return parse_task_config(load_json_file(path), path.string());
+}
+
+TaskConfig parse_task_config(const nlohmann::json& doc, const std::string& file) {
+  ConfigReader root(doc, file);
   root.check_header(kSchemaName, kVersion);
   TaskConfig c;
   {
@@ -184,7 +187,7 @@ TaskConfig load_task_config(const std::filesystem::path& path) {
   try {
     validate(c);
   } catch (const std::invalid_argument& e) {
-    throw ConfigError(path.string(), "", e.what());
+    throw ConfigError(file, "", e.what());
   }
   return c;
 }

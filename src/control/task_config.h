@@ -6,6 +6,8 @@
 
 #include <array>
 #include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
 
 #include "core/frames.h"
 #include "core/joints.h"
@@ -146,6 +148,8 @@ void validate(const TaskConfig& config);
 
 /// Loads config/task.json-style files (header "task", version 1). Throws ConfigError.
 TaskConfig load_task_config(const std::filesystem::path& path);
+/// Same, from a parsed document; `file` names it in errors.
+TaskConfig parse_task_config(const nlohmann::json& doc, const std::string& file);
 std::filesystem::path default_task_config_path();
 
 }  // namespace needlepick::control

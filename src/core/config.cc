@@ -1,6 +1,7 @@
 #include "core/config.h"
 
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <sstream>
 
@@ -46,11 +47,18 @@ nlohmann::json load_json_file(const std::filesystem::path& path) {
   if (!in) throw ConfigError(path.string(), "", "cannot open file");
   std::ostringstream text;
   text << in.rdbuf();
+  return parse_json_text(text.str(), path.string());
+}
+
+nlohmann::json parse_json_text(std::string_view text, const std::string& file) {
   try {
-    return nlohmann::json::parse(text.str());
+    return nlohmann::json::parse(text);
   } catch (const nlohmann::json::parse_error& e) {
-    throw ConfigError(path.string(), "",
-                      "invalid JSON at byte " + std::to_string(e.byte) + ": " + e.what());
+    throw ConfigError(file, "", "invalid JSON at byte " + std::to_string(e.byte) + ": " + e.what());
+  } catch (const nlohmann::json::exception& e) {
+    // The parser reports a number that overflows a double (1e999) as out_of_range, not as a
+    // parse_error.
+    throw ConfigError(file, "", std::string("invalid JSON: ") + e.what());
   }
 }
 
@@ -119,6 +127,13 @@ double ConfigReader::number(std::string_view key, double fallback, double min, d
 int ConfigReader::integer(std::string_view key, int min, int max) {
   const nlohmann::json& j = at(key);
   if (!j.is_number_integer()) fail(key, "expected an integer, got " + type_name(j));
+  // Integers above INT64_MAX are stored unsigned, and reading one as long long would wrap it
+  // (18446744073709551615 into -1), possibly into range.
+  if (j.is_number_unsigned() &&
+      (max < 0 || j.get<std::uint64_t>() > static_cast<std::uint64_t>(max))) {
+    fail(key, "value " + j.dump() + " is outside [" + std::to_string(min) + ", " +
+                  std::to_string(max) + "]");
+  }
   const auto v = j.get<long long>();
   if (v < min || v > max) {
     fail(key, "value " + std::to_string(v) + " is outside [" + std::to_string(min) + ", " +

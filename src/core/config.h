@@ -31,6 +31,9 @@ class ConfigError : public std::runtime_error {
 
 /// Reads and parses a JSON file; a missing file or a syntax error is a ConfigError.
 nlohmann::json load_json_file(const std::filesystem::path& path);
+/// Parses the text of a JSON config file; a syntax error or a number no double holds (1e999) is
+/// a ConfigError naming `file`. Never throws anything else.
+nlohmann::json parse_json_text(std::string_view text, const std::string& file);
 
 /// Cursor over one JSON object of a config file.
 class ConfigReader {

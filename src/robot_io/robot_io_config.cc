@@ -1,5 +1,7 @@
 #include "robot_io/robot_io_config.h"
 
+#include <system_error>
+
 #ifndef NEEDLEPICK_CONFIG_DIR
 #error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
 #endif
@@ -28,7 +30,8 @@ RobotIoConfig parse_robot_io_config(ConfigReader& section, const std::filesystem
   cfg.dvrk.stale_after = from_seconds(dvrk.number("stale_after_s", 0.05, 0.001, 10.0));
   dvrk.finish();
 
-  if (cfg.backend == "sim" && !std::filesystem::exists(cfg.sim.config_file)) {
+  std::error_code ec;  // a name the file system refuses counts as missing, never throws
+  if (cfg.backend == "sim" && !std::filesystem::exists(cfg.sim.config_file, ec)) {
     section.fail("sim", "firmware_sim config " + cfg.sim.config_file.string() + " does not exist");
   }
   return cfg;

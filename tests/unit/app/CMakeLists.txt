@@ -4,3 +4,6 @@ needlepick_add_test(NAME app_cli_test
 add_dependencies(app_cli_test needlepick)
 include(bench.cmake)
 include(calibrate_sim.cmake)
+needlepick_add_test(NAME app_system_config_test
+  SOURCES system_config_test.cc
+  LIBS needlepick_app_lib LABELS unit)

@@ -89,3 +89,28 @@ TEST_CASE("load_json_file reports missing and corrupt files", "[core][config]") 
     CHECK_THAT(std::string(e.what()), Catch::Contains("cannot open"));
   }
 }
+
+TEST_CASE("parse_json_text refuses what JSON cannot hold with a ConfigError", "[core][config]") {
+  // Found while writing the config fuzz target, whose invariant it breaks (its corpus replays
+  // it: regression_number_overflow): nlohmann reports a number that overflows a double as
+  // out_of_range, not parse_error, and it escaped load_json_file.
+  CHECK_THROWS_AS(parse_json_text(R"({"a": 1e999})", "big.json"), ConfigError);
+  CHECK_THROWS_AS(parse_json_text(R"({"a": )", "cut.json"), ConfigError);
+  CHECK(parse_json_text(R"({"a": 1})", "ok.json")["a"] == 1);
+  try {
+    parse_json_text("[-1e400]", "neg.json");
+  } catch (const ConfigError& e) {
+    CHECK(e.file() == "neg.json");
+  }
+}
+
+TEST_CASE("ConfigReader::integer does not wrap integers above INT64_MAX", "[core][config]") {
+  // 18446744073709551615 is stored unsigned; read as long long it became -1, inside [-1, 1023].
+  const nlohmann::json doc = nlohmann::json::parse(
+      R"({"cpu": 18446744073709551615, "big": 9223372036854775808, "ok": 7})");
+  ConfigReader r(doc, "pipeline.json");
+  CHECK(field_of_error([&] { r.integer("cpu", -1, 1023); }) == "/cpu");
+  CHECK(field_of_error([&] { r.integer("big", -1, 1023); }) == "/big");
+  CHECK(field_of_error([&] { r.integer("ok", -10, -1); }) == "/ok");
+  CHECK(r.integer("ok", 0, 10) == 7);
+}
