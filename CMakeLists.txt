@@ -18,6 +18,7 @@ option(NEEDLEPICK_WERROR "Treat warnings as errors" OFF)
 set(NEEDLEPICK_SANITIZE "" CACHE STRING "Sanitizers: '', 'address,undefined' or 'thread'")
 option(NEEDLEPICK_BUILD_TESTS "Build the tests" ON)
 option(NEEDLEPICK_BUILD_PERF "Build the benchmarks in tests/perf" ON)
+option(NEEDLEPICK_FUZZ "Build only the libFuzzer targets of tests/fuzz (clang; scripts/fuzz)" OFF)
 
 include(cmake/warnings.cmake)
 include(cmake/sanitizers.cmake)
@@ -31,6 +32,23 @@ find_package(Boost 1.81 REQUIRED GLOBAL)
 # Where the shipped configuration lives, so that binaries find their defaults when run from any
 # directory of a source checkout.
 set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
+
+if(NEEDLEPICK_FUZZ)
+  # The libFuzzer build (docs/fuzzing.md): the core library and the parsers under test,
+  # instrumented for coverage, ASan and UBSan; nothing else of the project.
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "NEEDLEPICK_FUZZ needs clang and libFuzzer: -DCMAKE_CXX_COMPILER=clang++-14")
+  endif()
+  if(NEEDLEPICK_SANITIZE)
+    message(FATAL_ERROR "NEEDLEPICK_FUZZ brings its own sanitizers: leave NEEDLEPICK_SANITIZE empty")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+    -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+  add_subdirectory(src/core)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 add_subdirectory(src/core)
 add_subdirectory(src/kinematics)

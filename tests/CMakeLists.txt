@@ -31,6 +31,7 @@ endfunction()
 
 add_subdirectory(unit)
 add_subdirectory(integration)
+add_subdirectory(fuzz)
 
 # The status page in Debian's chromium driven by npm playwright-core (issue 7): opens the page
 # of a real `needlepick run`, clicks Start grasp, waits for DONE, saves screenshots under
