@@ -295,7 +295,7 @@ def http_rpc(port: int, method: str, params: Any = None, token: Optional[str] = 
     return status, (json.loads(body) if status == 200 else {"http_body": body.decode("utf-8", "replace")})
 
 
-def http_rpc_raw(port: int, body: str, token: Optional[str] = None) -> tuple[int, dict]:
+def http_rpc_raw(port: int, body: str | bytes, token: Optional[str] = None) -> tuple[int, dict]:
     h = {"Authorization": f"Bearer {token}"} if token else {}
     status, data = http_request(port, "POST", "/api/rpc", body, h)
     return status, (json.loads(data) if status == 200 else {"http_body": data.decode("utf-8", "replace")})
@@ -857,6 +857,10 @@ async def check_http_rpc_errors(ctx: Context) -> None:
     expect("task_state" in st, f"status result lacks task_state: {st}")
     _, r = await raw('{"jsonrpc":"2.0","id":1,"method":')
     expect_error(r, PARSE_ERROR, "malformed body")
+    # Not UTF-8: the parse error quotes the byte, and its response must still serialise (it
+    # used to throw out of the server's io loop).
+    _, r = await raw(b'{"jsonrpc":"2.0","id":1,"method":\xff}')
+    expect_error(r, PARSE_ERROR, "a body that is not UTF-8")
     _, r = await raw('[{"jsonrpc":"2.0","id":1,"method":"status"}]')
     expect_error(r, INVALID_REQUEST, "a batch")
     _, r = await raw('{"jsonrpc":"1.0","id":1,"method":"status"}')
@@ -1451,14 +1455,28 @@ async def check_foxglove_malformed(ctx: Context) -> None:
                               ("subscribe to an unknown channel",
                                json.dumps({"op": "subscribe", "subscriptions": [{"id": 5, "channelId": 9999}]})),
                               ("an unsupported op", json.dumps({"op": "no_such_op"})),
+                              ("a float subscription id",
+                               json.dumps({"op": "subscribe", "subscriptions": [{"id": 1e20, "channelId": 3}]})),
+                              ("65 subscriptions in one message",
+                               json.dumps({"op": "subscribe", "subscriptions": [
+                                   {"id": i, "channelId": 7} for i in range(65)]})),
                               ("100-deep nesting", "[" * 100 + "]" * 100)]:
             await ws.send(message)
             status = await fox_recv_json(ws)
             expect(status.get("op") == "status", f"{what} should give a status op, got {status}")
+        # A session holds at most 64 subscriptions.
+        for first in (0, 64):
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": first + i, "channelId": 7} for i in range(64)]}))
+        status = await fox_recv_json(ws)
+        expect(status.get("op") == "status" and "more than 64" in status.get("message", ""),
+               f"the 65th subscription of a session should give a status op, got {status}")
+        await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": list(range(128))}))
         await ws.send(os.urandom(64))
         status = await fox_recv_json(ws)
         expect(status.get("op") == "status", f"a binary client message should give a status op, got {status}")
-        note("malformed, unknown op/channel, deep nesting, binary → status; connection kept")
+        note("malformed, unknown op/channel, float id, too many subscriptions, deep nesting, binary "
+             "→ status; connection kept")
     finally:
         await ws.close()
 
