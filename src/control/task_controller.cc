@@ -376,8 +376,8 @@ std::optional<JointTarget> TaskController::step_following(const TaskInput& in,
                                       config_.motion.max_acceleration);
       }
       if (!joint_traj_.finished(now)) {
-        return make_target(now, joint_traj_.position(now + from_seconds(frame_period_s_)), 0.0,
-                           frame_period_s_);
+        return make_target(now, joint_traj_.position(now + from_seconds(frame_period_s_)),
+                           jaw_target_, frame_period_s_);
       }
     }
     return std::nullopt;  // hold
@@ -427,7 +427,9 @@ std::optional<JointTarget> TaskController::step_following(const TaskInput& in,
 
   const Vector3 v = pbvs_.step(error, frame_period_s_);
   const Vector3 next = telemetry_.tip_corrected_R + v * frame_period_s_;
-  return target_for_tip(now, next, R_follow_, q, 0.0, frame_period_s_);
+  // The jaws stay as they are: closing them here, after a retry or a moved needle left the tool
+  // at the needle with open jaws, could catch the needle by accident.
+  return target_for_tip(now, next, R_follow_, q, jaw_target_, frame_period_s_);
 }
 
 bool TaskController::needle_moved_since_plan(const TaskInput& in) {

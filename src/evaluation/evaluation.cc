@@ -106,7 +106,8 @@ nlohmann::json fault_aggregate(const std::vector<TrialResult>& results, FaultKin
     held += r.held_safely ? 1 : 0;
     unsafe += r.unsafe_events;
     ++reasons[r.reason.empty() ? std::string("none") : r.reason];
-    const bool did = recoverable ? r.grasped : (r.grasped || r.held_safely);
+    const bool did =
+        recoverable ? r.grasped && r.final_state == "DONE" : (r.grasped || r.held_safely);
     if (did && r.unsafe_events == 0) ++met;
     if (r.task_time_s) task_time.push_back(*r.task_time_s);
     if (r.hold_drift_m) drift.push_back(*r.hold_drift_m);

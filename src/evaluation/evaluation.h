@@ -32,8 +32,9 @@ nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop
 nlohmann::json trial_json(const TrialResult& r);
 /// Summary of one fault kind's trials: {"trials","grasped","suture_ready","held_safely",
 /// "unsafe_events","reasons":{reason: count},"required","met",…}. `required` is "grasp" for
-/// the recoverable faults and "grasp_or_hold" otherwise; `met` counts trials that did what was
-/// required with no unsafe event.
+/// the recoverable faults (met: grasped and back home, DONE) and "grasp_or_hold" otherwise
+/// (met: grasped, or held safely); `met` counts trials that did what was required with no
+/// unsafe event.
 nlohmann::json fault_aggregate(const std::vector<TrialResult>& results, FaultKind kind);
 
 /// Progress callback: (mode "on"/"off"/fault name, trials finished, of, results so far in that

@@ -251,13 +251,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
         in.tool = tool_seen ? &tool_obs : nullptr;
         if (const std::optional<control::JointTarget> target = task.step(in)) {
           const control::TaskState ts = task.state();
-          const bool towards_needle =
-              (ts == control::TaskState::kFollowing &&
-               task.telemetry().phase != control::TaskPhase::kRetreat) ||
-              ts == control::TaskState::kApproaching;
-          const bool stale = !last_perception ||
-                             to_seconds(now - last_perception->capture_stamp) >
-                                 task_config.safety.needle_max_age_s;
+          const bool towards_needle = (ts == control::TaskState::kFollowing &&
+                                       task.telemetry().phase != control::TaskPhase::kRetreat) ||
+                                      ts == control::TaskState::kApproaching;
+          const bool stale = !last_perception || to_seconds(now - last_perception->capture_stamp) >
+                                                     task_config.safety.needle_max_age_s;
           const bool moves = (target->q.vector() - state.measured_js.position.vector()).norm() >
                              kHoldTargetTolerance;
           if (towards_needle && stale && moves) {

@@ -78,6 +78,7 @@ void MarkerTracker::reset() {
   memory_ = {};
   have_triple_ = false;
   frames_with_lost_ = 0;
+  unpaired_frames_ = {};
   have_stamp_ = false;
   rois_pending_ = false;
 }
@@ -182,6 +183,28 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     } else {
       full_search(left, right, out);
       out.mode = TrackerMode::kFullSearch;
+    }
+  }
+  drop_inconsistent_tracks(out);
+}
+
+void MarkerTracker::drop_inconsistent_tracks(const StereoObservation& out) {
+  // A marker tracked in both eyes whose pair keeps failing the epipolar and geometry checks is
+  // following two different things (after a camera outage during which the needle moved, each
+  // eye's window can lock onto another band): neither track counts as alive any more, so the
+  // marker is re-acquired (and, if every marker goes, the images searched whole) instead of
+  // staying unpaired for ever.
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    Track& l = tracks_[kLeft][m];
+    Track& r = tracks_[kRight][m];
+    if (!(l.alive && r.alive) || out.markers[m].stereo) {
+      unpaired_frames_[m] = 0;
+      continue;
+    }
+    if (++unpaired_frames_[m] > config_.max_coast_frames) {
+      l.alive = false;
+      r.alive = false;
+      unpaired_frames_[m] = 0;
     }
   }
 }

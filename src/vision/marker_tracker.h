@@ -133,6 +133,7 @@ class MarkerTracker {
   bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
                         StereoObservation& out);
   void full_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  void drop_inconsistent_tracks(const StereoObservation& out);
   bool roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
   void associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
                             std::array<double, kMarkerCount>& innovation);
@@ -159,6 +160,8 @@ class MarkerTracker {
   bool have_triple_ = false;
   std::array<Vector3, kMarkerCount> last_triple_E_{};
   int frames_with_lost_ = 0;
+  // Consecutive frames each marker was tracked in both eyes without a valid stereo pair.
+  std::array<int, kMarkerCount> unpaired_frames_{};
   bool have_stamp_ = false;
   Timestamp last_stamp_{0};
   Timestamp stamp_{0};
