@@ -134,6 +134,17 @@ TremorConfig parse_tremor(ConfigReader& r) {
   return c;
 }
 
+// An optional [min, max] hold time range; left as it is when absent.
+void hold_range(ConfigReader& r, std::string_view key, double& min_s, double& max_s) {
+  if (!r.has(key)) return;
+  const auto hold = r.fixed_numbers<2>(key);
+  if (!(hold[0] >= 0.0 && hold[1] >= hold[0] && hold[1] <= 1e6)) {
+    r.fail(key, "must be [min, max] with 0 <= min <= max");
+  }
+  min_s = hold[0];
+  max_s = hold[1];
+}
+
 WaypointConfig parse_waypoints(ConfigReader& r) {
   WaypointConfig c;
   c.box_min_W = vec3(r, "box_min_m", c.box_min_W);
@@ -144,22 +155,8 @@ WaypointConfig parse_waypoints(ConfigReader& r) {
   c.speed_m_s = r.number("speed_m_s", c.speed_m_s, 1e-5, 1.0);
   c.angular_speed_rad_s = r.number("angular_speed_rad_s", c.angular_speed_rad_s, 1e-4, 20.0);
   c.min_move_s = r.number("min_move_s", c.min_move_s, 1e-3, 1000.0);
-  if (r.has("hold_s")) {
-    const auto hold = r.fixed_numbers<2>("hold_s");
-    if (!(hold[0] >= 0.0 && hold[1] >= hold[0] && hold[1] <= 1e6)) {
-      r.fail("hold_s", "must be [min, max] with 0 <= min <= max");
-    }
-    c.hold_min_s = hold[0];
-    c.hold_max_s = hold[1];
-  }
-  if (r.has("first_hold_s")) {
-    const auto hold = r.fixed_numbers<2>("first_hold_s");
-    if (!(hold[0] >= 0.0 && hold[1] >= hold[0] && hold[1] <= 1e6)) {
-      r.fail("first_hold_s", "must be [min, max] with 0 <= min <= max");
-    }
-    c.first_hold_min_s = hold[0];
-    c.first_hold_max_s = hold[1];
-  }
+  hold_range(r, "hold_s", c.hold_min_s, c.hold_max_s);
+  hold_range(r, "first_hold_s", c.first_hold_min_s, c.first_hold_max_s);
   c.initial_hold_s = r.number("initial_hold_s", c.initial_hold_s, 0.0, 1e6);
   c.max_tilt_rad = r.number("max_tilt_deg", c.max_tilt_rad / kDegToRad, 0.0, 90.0) * kDegToRad;
   c.max_in_plane_rad =

@@ -18,6 +18,8 @@ inline constexpr double to_seconds(Duration d) { return std::chrono::duration<do
 inline constexpr Duration from_seconds(double s) {
   return std::chrono::duration_cast<Duration>(std::chrono::duration<double>(s));
 }
+/// |a − b| (e.g. the skew between a stereo pair's two eye stamps).
+inline constexpr Duration abs_difference(Timestamp a, Timestamp b) { return a > b ? a - b : b - a; }
 
 /// Source of the current time. Implementations are thread-safe and never block.
 class Clock {

@@ -42,9 +42,7 @@ void FrameCheck::sample(const StereoFrame& frame, std::vector<unsigned char>& ou
 }
 
 Status FrameCheck::check(const StereoFrame& frame) {
-  const Duration skew = frame.left_source_stamp > frame.right_source_stamp
-                            ? frame.left_source_stamp - frame.right_source_stamp
-                            : frame.right_source_stamp - frame.left_source_stamp;
+  const Duration skew = abs_difference(frame.left_source_stamp, frame.right_source_stamp);
   if (to_seconds(skew) > config_.max_stereo_skew_s) {
     ++skewed_frames_;
     return Status(StatusCode::kInvalidArgument,

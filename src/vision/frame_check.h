@@ -49,7 +49,7 @@ class FrameCheck {
   std::uint64_t skewed_frames() const { return skewed_frames_; }
 
  private:
-  // Copies the sampled rows of both eyes into `out`; returns false if the size changed.
+  // Copies the sampled rows of both eyes into `out`.
   void sample(const StereoFrame& frame, std::vector<unsigned char>& out) const;
 
   FrameCheckConfig config_;

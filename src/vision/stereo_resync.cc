@@ -4,12 +4,6 @@
 #include <stdexcept>
 
 namespace needlepick {
-namespace {
-
-Duration abs_difference(Timestamp a, Timestamp b) { return a > b ? a - b : b - a; }
-
-}  // namespace
-
 void validate(const StereoResyncConfig& c) {
   if (c.history < 1 || c.history > 64) {
     throw std::invalid_argument("stereo_resync.history must be in [1, 64]");

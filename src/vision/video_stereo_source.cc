@@ -84,9 +84,7 @@ Result<StereoFrame> VideoStereoSource::next_two_streams(Timestamp now) {
   frame.right_index = right_count_++;
   frame.left_source_stamp = position_stamp(left_);
   frame.right_source_stamp = position_stamp(right_);
-  const Duration skew = frame.left_source_stamp > frame.right_source_stamp
-                            ? frame.left_source_stamp - frame.right_source_stamp
-                            : frame.right_source_stamp - frame.left_source_stamp;
+  const Duration skew = abs_difference(frame.left_source_stamp, frame.right_source_stamp);
   if (to_seconds(skew) > options_.max_skew_s) {
     ++stats_.out_of_sync;
     return Status(StatusCode::kStale, "video source: frame " + std::to_string(frame.left_index) +

@@ -15,6 +15,8 @@
 
 namespace {
 
+using needlepick::fuzz::serialises;
+
 using namespace needlepick::server;
 
 constexpr int kDepth = 32;  // ServerConfig::max_json_depth
@@ -24,15 +26,6 @@ bool advertised(std::uint32_t channel) {
     if (static_cast<std::uint32_t>(c.id) == channel) return true;
   }
   return false;
-}
-
-bool serialises(const nlohmann::json& j) {
-  try {
-    (void)j.dump();
-    return true;
-  } catch (const nlohmann::json::exception&) {
-    return false;
-  }
 }
 
 nlohmann::json status(int level, const std::string& message) {

@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <cstdlib>
+#include <nlohmann/json.hpp>
 
 #define NEEDLEPICK_FUZZ_CHECK(condition)                                               \
   do {                                                                                 \
@@ -13,3 +14,18 @@
       std::abort();                                                                    \
     }                                                                                  \
   } while (false)
+
+namespace needlepick::fuzz {
+
+/// Whether `j` turns into text: dump() throws on invalid UTF-8, as the server's send_json and
+/// HTTP reply would, so a response it refuses would escape the server's handler.
+inline bool serialises(const nlohmann::json& j) {
+  try {
+    (void)j.dump();
+    return true;
+  } catch (const nlohmann::json::exception&) {
+    return false;
+  }
+}
+
+}  // namespace needlepick::fuzz

@@ -16,6 +16,8 @@
 
 namespace {
 
+using needlepick::fuzz::serialises;
+
 using namespace needlepick;
 using namespace needlepick::server;
 
@@ -29,16 +31,6 @@ bool legal_id(const nlohmann::json& id) { return id.is_number() || id.is_string(
 
 bool contract_code(int code) {
   return code == kParseError || code == kInvalidRequest || code == kInvalidParams;
-}
-
-// dump() throws on invalid UTF-8, as the server's send_json and HTTP reply would.
-bool serialises(const nlohmann::json& j) {
-  try {
-    (void)j.dump();
-    return true;
-  } catch (const nlohmann::json::exception&) {
-    return false;
-  }
 }
 
 void check(const std::variant<RpcRequest, RpcError>& decoded, std::string_view text,
