@@ -44,7 +44,7 @@ std::vector<std::string> parse_peers(const std::string& text) {
 nlohmann::json tracking_command(const std::vector<std::string>& raw) {
   const Arguments args(raw,
                        {"frames", "seed", "resolution", "peers", "peer-box-px", "threads", "scene",
-                        "camera", "vision"},
+                        "camera", "vision", "frames-out"},
                        {"no-occlusion"});
   BenchTrackingOptions options;
   options.frames = static_cast<int>(args.integer("frames", options.frames, 2, 100000));
@@ -62,6 +62,7 @@ nlohmann::json tracking_command(const std::vector<std::string>& raw) {
   if (const auto s = args.optional("scene")) options.scene_config = *s;
   if (const auto c = args.optional("camera")) options.camera_calibration = *c;
   if (const auto v = args.optional("vision")) options.vision_config = *v;
+  if (const auto f = args.optional("frames-out")) options.frames_out = *f;
   options.progress = &std::cerr;
   try {
     validate(options);
@@ -82,7 +83,7 @@ std::vector<Subcommand> bench_commands() {
       {"bench tracking",
        "needlepick bench tracking [--frames N] [--seed S] [--resolution WxH] "
        "[--peers csrt,kcf|none] [--no-occlusion] [--peer-box-px PX] [--threads N] "
-       "[--scene FILE] [--camera FILE] [--vision FILE]",
+       "[--scene FILE] [--camera FILE] [--vision FILE] [--frames-out FILE]",
        "Renders a seeded synthetic sequence of the assistant moving the needle with episodes of "
        "tool occlusion and runs our marker tracker and OpenCV's CSRT and KCF (one per marker per "
        "eye, initialised from ground truth) on the same frames; reports throughput, detection, "

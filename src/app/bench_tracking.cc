@@ -4,6 +4,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <opencv2/tracking.hpp>
 #include <ostream>
@@ -562,6 +563,41 @@ bool instrument_joints(const PsmModel& model, const Vector3& p_R_wrist, JointPos
   return false;
 }
 
+/// One line of --frames-out: for each marker (tip, middle, tail) whether it is hidden, its
+/// visibility in each eye, the measured error (null when not measured) and the error of the
+/// position implied by the needle pose (null when lost); errors in mm.
+nlohmann::json frame_record(const FrameTruth& ft, const RenderTruth& truth,
+                            const NeedleModel& model, const PerceptionOutput& out) {
+  nlohmann::json markers = nlohmann::json::array();
+  for (std::size_t i = 0; i < kMarkerCount; ++i) {
+    const Marker3d& m = out.markers_E[i];
+    const StereoMarkerObservation& o = out.observation.markers[i];
+    nlohmann::json j = {
+        {"hidden", ft.hidden[i]},
+        {"visibility",
+         {truth.eye(Eye::kLeft).marker_visibility[i], truth.eye(Eye::kRight).marker_visibility[i]}},
+        {"found", {o.left.found, o.right.found}},
+        {"truncated", {o.left.truncated, o.right.truncated}},
+        {"length_px", {o.left.length_px, o.right.length_px}},
+        {"measured_mm", nullptr},
+        {"implied_mm", nullptr}};
+    if (m.valid) j["measured_mm"] = (m.p_E - ft.p_E_markers[i]).norm() * 1e3;
+    if (out.needle.state != NeedleTrackState::kLost) {
+      j["implied_mm"] =
+          (out.needle.X_EN * model.marker_N(kAllMarkers[i]) - ft.p_E_markers[i]).norm() * 1e3;
+    }
+    markers.push_back(j);
+  }
+  const double c =
+      std::clamp(out.needle.X_EN.linear().col(2).dot(ft.X_EN.linear().col(2)), -1.0, 1.0);
+  return {{"frame", ft.index},
+          {"needle", needle_track_state_name(out.needle.state)},
+          {"markers_used", out.needle.markers_used},
+          {"outlier", out.needle.outlier},
+          {"normal_error_deg", std::acos(c) * 180.0 / kPi},
+          {"markers", markers}};
+}
+
 std::filesystem::path or_default(const std::filesystem::path& p,
                                  const std::filesystem::path& fallback) {
   return p.empty() ? fallback : p;
@@ -672,6 +708,14 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
   std::size_t occluded_frames = 0;
   std::size_t clamped_instrument_frames = 0;
 
+  std::ofstream frames_out;
+  if (!options.frames_out.empty()) {
+    frames_out.open(options.frames_out);
+    if (!frames_out) {
+      throw std::invalid_argument("frames-out: cannot write '" + options.frames_out.string() + "'");
+    }
+  }
+
   cv::Mat left, right;
   RenderTruth truth;
   Markers3d peer_markers;
@@ -721,6 +765,9 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
     const FrameTruth ft = frame_truth(truth);
     ours_score.add(ft, needle_model, out->markers_E, out->needle, ours_s);
     ++mode_counts[static_cast<std::size_t>(out->observation.mode)];
+    if (frames_out.is_open()) {
+      frames_out << frame_record(ft, truth, needle_model, *out).dump() << '\n';
+    }
     for (std::size_t i = 0; i < peers.size(); ++i) {
       const auto p0 = SteadyTime::now();
       peers[i].step(left, right, stamp, peer_markers, peer_needle);

@@ -53,6 +53,10 @@ struct BenchTrackingOptions {
   std::filesystem::path renderer_config;
   std::filesystem::path vision_config;
   std::filesystem::path psm_kinematics;
+  /// When set, one JSON line per scored frame describing ours is written here: truth (hidden
+  /// markers, per-eye visibility), what was measured (per-marker error), the needle state and
+  /// the error of each marker implied by the needle pose. For diagnosing failures.
+  std::filesystem::path frames_out;
   /// Progress lines go here (e.g. &std::cerr); nullptr for none.
   std::ostream* progress = nullptr;
 };

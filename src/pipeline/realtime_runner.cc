@@ -74,7 +74,7 @@ RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> r
       tracker_triangulator_(rig_, vision_.triangulator),
       tracker_(rig_, needle_model_, tracker_triangulator_, vision_.detector, vision_.tracker),
       triangulator_(rig_, vision_.triangulator),
-      estimator_(needle_model_, vision_.estimator),
+      estimator_(needle_model_, rig_, vision_.estimator),
       tool_triangulator_(rig_, vision_.triangulator),
       tool_observer_(rig_, tool_triangulator_),
       task_(model_, needle_model_, task_config_, X_RE_, X_RW_),
@@ -352,8 +352,7 @@ void RealtimeRunner::estimation_loop() {
     out.seq = p.frame.seq;
     out.capture_stamp = p.frame.capture_stamp;
     out.observation = t->observation;
-    out.markers_E = triangulator_.triangulate_markers(out.observation, out.capture_stamp);
-    out.needle = estimator_.update(out.markers_E, out.capture_stamp);
+    estimate_needle(triangulator_, estimator_, needle_model_, out);
     out.output_stamp = monotonic_now();
     out.latency =
         out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};

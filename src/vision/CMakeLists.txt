@@ -4,6 +4,7 @@ find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d videoio imgcode
 
 add_library(needlepick_vision
   frame_check.cc
+  image_pose_fit.cc
   image_sequence_stereo_source.cc
   marker_detector.cc
   marker_tracker.cc

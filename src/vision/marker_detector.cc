@@ -192,6 +192,12 @@ bool MarkerDetector::detect_roi(const cv::Mat& bgr, const cv::Rect& roi,
     blob.bbox = box + roi.tl();
     blob.greenness = greenness;
     blob.elongation = elongation;
+    // Eigenvector of the covariance for λ_max: (cxy, λ_max − cxx), or the x axis when round.
+    const cv::Point2d v = std::abs(cxy) > 1e-12 ? cv::Point2d(cxy, lambda_max - cxx)
+                          : cxx >= cyy          ? cv::Point2d(1.0, 0.0)
+                                                : cv::Point2d(0.0, 1.0);
+    blob.axis = v / cv::norm(v);
+    blob.length_px = std::sqrt(12.0 * lambda_max);
     out.push_back(blob);
   }
   return any_clipped;

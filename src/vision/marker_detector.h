@@ -55,6 +55,11 @@ struct MarkerBlob {
   double greenness = 0.0;
   /// Major / minor standard deviation, ≥ 1.
   double elongation = 1.0;
+  /// Unit direction of the major axis (sign arbitrary) and the length of a uniform bar with the
+  /// blob's major-axis variance, sqrt(12·λ_max). A band partly hidden by the instrument is
+  /// shorter than the same band in the other eye. Unit: px.
+  cv::Point2d axis{1.0, 0.0};
+  double length_px = 0.0;
 };
 
 class MarkerDetector {

@@ -54,6 +54,8 @@ MarkerTracker::MarkerTracker(const StereoRig& rig, const NeedleModel& model,
   require(config.identity_memory_gate_m > 0.0, "identity_memory_gate_m", "must be > 0");
   require(config.reacquire_half_px >= 4.0, "reacquire_half_px", "must be >= 4");
   require(config.full_search_every_frames >= 1, "full_search_every_frames", "must be >= 1");
+  require(config.truncation_length_ratio >= 0.0 && config.truncation_length_ratio <= 1.0,
+          "truncation_length_ratio", "must be in [0, 1]");
   require(config.nominal_frame_period_s > 0.0, "nominal_frame_period_s", "must be > 0");
   manual_ = config.initialisation == "manual";
   const double r = config.measurement_noise_px * config.measurement_noise_px;
@@ -176,12 +178,28 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     frames_with_lost_ = all_alive ? 0 : frames_with_lost_ + 1;
     const bool periodic_full =
         !all_alive && frames_with_lost_ % config_.full_search_every_frames == 0;
-    const bool windowed =
-        all_alive || (any_stereo_alive && !periodic_full && plan_reacquisition(left.size()));
-    if (windowed && track_in_windows(left, right, false, out)) {
+    const bool windowed = all_alive || (any_stereo_alive && plan_reacquisition(left.size()));
+    std::size_t stereo_alive = 0;
+    for (std::size_t m = 0; m < kMarkerCount; ++m) {
+      stereo_alive += tracks_[kLeft][m].alive && tracks_[kRight][m].alive ? 1 : 0;
+    }
+    // The periodic whole-image search (in case the rigid prediction of a lost marker is off)
+    // replaces the windowed tracking only when it identifies more markers than are tracked:
+    // a whole-image search cannot name a lone marker, the windows can.
+    Assignment whole;
+    bool searched = false;
+    bool use_whole = !windowed;
+    if (windowed && periodic_full) {
+      searched = true;
+      use_whole = search_whole_images(left, right, whole) > stereo_alive;
+    }
+    if (!use_whole && track_in_windows(left, right, false, out)) {
       out.mode = TrackerMode::kTracking;
     } else {
-      full_search(left, right, out);
+      // The windows' detections replaced the whole-image ones in blobs_: search again.
+      if (!searched || !use_whole) search_whole_images(left, right, whole);
+      build_observation(whole, false, out);
+      update_tracks(whole, true);
       out.mode = TrackerMode::kFullSearch;
     }
   }
@@ -197,7 +215,9 @@ void MarkerTracker::drop_inconsistent_tracks(const StereoObservation& out) {
   for (std::size_t m = 0; m < kMarkerCount; ++m) {
     Track& l = tracks_[kLeft][m];
     Track& r = tracks_[kRight][m];
-    if (!(l.alive && r.alive) || out.markers[m].stereo) {
+    // A band partly hidden in one eye is not paired on purpose; both eyes still see it.
+    const bool truncated = out.markers[m].left.truncated || out.markers[m].right.truncated;
+    if (!(l.alive && r.alive) || out.markers[m].stereo || truncated) {
       unpaired_frames_[m] = 0;
       continue;
     }
@@ -326,7 +346,40 @@ bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, 
     associate_in_windows(eye, eye == kLeft ? assignment.left : assignment.right,
                          eye == kLeft ? assignment.innovation_left : assignment.innovation_right);
   }
-  const bool consistent = build_observation(assignment, true, out);
+  bool consistent = build_observation(assignment, true, out);
+  // A pair that contradicts the model's distances is usually one marker gone wrong (a band
+  // partly hidden, or a window that caught the instrument's reflection): the markers that agree
+  // with their predictions are kept, dropping the least expected one at a time.
+  for (std::size_t drops = 0; !consistent && drops + 1 < kMarkerCount; ++drops) {
+    double worst = -1.0;
+    std::size_t worst_m = kMarkerCount;
+    for (std::size_t m = 0; m < kMarkerCount; ++m) {
+      if (assignment.left[m] < 0 && assignment.right[m] < 0) continue;
+      double surprise = 0.0;
+      for (int eye = 0; eye < 2; ++eye) {
+        const Track& t = tracks_[static_cast<std::size_t>(eye)][m];
+        const double gate = std::max(config_.gate_px, config_.window_sigma_scale * t.sigma_px);
+        const double innovation =
+            eye == kLeft ? assignment.innovation_left[m] : assignment.innovation_right[m];
+        // A marker being re-acquired is the least trusted: its prediction is the rigid guess.
+        surprise = std::max(surprise, t.alive ? innovation / gate : 1e3);
+      }
+      // ... and so is a band of unequal length in the two eyes (partly hidden in one).
+      if (assignment.left[m] >= 0 && assignment.right[m] >= 0) {
+        const double l = blobs_[kLeft][static_cast<std::size_t>(assignment.left[m])].length_px;
+        const double r = blobs_[kRight][static_cast<std::size_t>(assignment.right[m])].length_px;
+        surprise += 10.0 * std::abs(l - r) / std::max({l, r, 1e-9});
+      }
+      if (surprise > worst) {
+        worst = surprise;
+        worst_m = m;
+      }
+    }
+    if (worst_m == kMarkerCount) break;
+    assignment.left[worst_m] = -1;
+    assignment.right[worst_m] = -1;
+    consistent = build_observation(assignment, true, out);
+  }
   if (!consistent || (!manual && out.stereo_count == 0)) {
     if (!manual) return false;
     // Manual mode never searches whole images; an inconsistent frame is simply not used.
@@ -364,6 +417,7 @@ bool MarkerTracker::build_observation(const Assignment& a, bool check_geometry,
                                       StereoObservation& out) {
   out.markers = {};
   out.stereo_count = 0;
+  truncated_now_ = {};
   out.candidates_left = blobs_[kLeft].size();
   out.candidates_right = blobs_[kRight].size();
   pair_left_.clear();
@@ -383,10 +437,14 @@ bool MarkerTracker::build_observation(const Assignment& a, bool check_geometry,
       mo.found = true;
       mo.p_px = blob.centroid_px;
       mo.area_px = blob.area_px;
+      mo.length_px = blob.length_px;
+      mo.axis = blob.axis;
       mo.confidence =
           std::min(1.0, blob.greenness / kConfidentGreenness) * gaussian_score(innovation, gate);
     }
-    if (o.left.found && o.right.found) {
+    if (o.left.found && o.right.found &&
+        pair_is_whole(m, blobs_[kLeft][static_cast<std::size_t>(a.left[m])],
+                      blobs_[kRight][static_cast<std::size_t>(a.right[m])], o)) {
       slot[m] = static_cast<int>(pair_left_.size());
       pair_left_.push_back(o.left.p_px);
       pair_right_.push_back(o.right.p_px);
@@ -436,6 +494,22 @@ bool MarkerTracker::build_observation(const Assignment& a, bool check_geometry,
   return true;
 }
 
+bool MarkerTracker::pair_is_whole(std::size_t m, const MarkerBlob& left, const MarkerBlob& right,
+                                  StereoMarkerObservation& o) {
+  const double longer = std::max(left.length_px, right.length_px);
+  const double shorter = std::min(left.length_px, right.length_px);
+  if (!(longer > 0.0) || shorter >= config_.truncation_length_ratio * longer) return true;
+  // Shorter than in the other eye *and* than this eye saw the band lately: a band pointing
+  // nearly at the camera is legitimately foreshortened more in one eye, but not suddenly.
+  const bool left_short = left.length_px < right.length_px;
+  const double remembered = tracks_[left_short ? kLeft : kRight][m].whole_length_px;
+  if (remembered > 0.0 && shorter >= config_.truncation_length_ratio * remembered) return true;
+  if (remembered <= 0.0) return true;
+  (left_short ? o.left : o.right).truncated = true;
+  truncated_now_[left_short ? kLeft : kRight][m] = true;
+  return false;
+}
+
 void MarkerTracker::update_tracks(const Assignment& a, bool reinitialise) {
   for (int eye = 0; eye < 2; ++eye) {
     const auto e = static_cast<std::size_t>(eye);
@@ -463,11 +537,21 @@ void MarkerTracker::update_tracks(const Assignment& a, bool reinitialise) {
       t.alive = true;
       t.missed = 0;
       t.half_extent_px = 0.5 * std::max(blob.bbox.width, blob.bbox.height);
+      // The band's whole length in this eye: rises at once, follows foreshortening down over a
+      // few frames, and is not updated by a partly hidden band.
+      if (!continues) {
+        t.whole_length_px = blob.length_px;
+      } else if (!truncated_now_[e][m]) {
+        t.whole_length_px = blob.length_px > t.whole_length_px
+                                ? blob.length_px
+                                : 0.8 * t.whole_length_px + 0.2 * blob.length_px;
+      }
     }
   }
 }
 
-void MarkerTracker::full_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out) {
+std::size_t MarkerTracker::search_whole_images(const cv::Mat& left, const cv::Mat& right,
+                                               Assignment& best) {
   for (int eye = 0; eye < 2; ++eye) {
     const auto e = static_cast<std::size_t>(eye);
     detector_.detect(eye == kLeft ? left : right, blobs_[e]);
@@ -506,7 +590,7 @@ void MarkerTracker::full_search(const cv::Mat& left, const cv::Mat& right, Stere
 
   // Identity by geometry: the triple whose three distances match the model's best.
   const double tol = config_.distance_tolerance_m;
-  Assignment best;
+  best = Assignment{};
   double best_cost = std::numeric_limits<double>::infinity();
   const std::size_t n = pairs_.size();
   for (std::size_t a = 0; a < n; ++a) {
@@ -591,8 +675,11 @@ void MarkerTracker::full_search(const cv::Mat& left, const cv::Mat& right, Stere
       }
     }
   }
-  build_observation(best, false, out);
-  update_tracks(best, true);
+  std::size_t named = 0;
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    named += best.left[m] >= 0 && best.right[m] >= 0 ? 1 : 0;
+  }
+  return named;
 }
 
 }  // namespace needlepick

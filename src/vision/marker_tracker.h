@@ -15,6 +15,14 @@
 // prediction exists, when the windowed result is geometrically inconsistent, and every
 // `full_search_every_frames` frames while a marker stays lost (in case the prediction is off).
 //
+// A band partly hidden by the instrument in one eye has its centroid moved along the band by
+// half the hidden length; at this baseline one pixel of disparity is ~2.3 mm of depth at 80 mm,
+// so such a pair would triangulate millimetres off. A band clearly shorter in one eye than in
+// the other, and than that eye saw it lately (a band pointing almost at the camera is
+// foreshortened differently in the two eyes, but not suddenly), is therefore not paired: both eyes'
+// observations are reported (the shorter one flagged `truncated`) for the needle estimator's image
+// fit, which trusts such a centroid only across the band, but nothing is triangulated from them.
+//
 // Manual mode (the paper's procedure): tracking starts from user ROIs, identities are the ROI
 // labels, and lost markers are searched in windows grown around their last position, never in
 // the whole image.
@@ -74,6 +82,10 @@ struct MarkerTrackerConfig {
   /// While a marker stays lost, whole images are searched on every this many frames (1: every
   /// frame, the old behaviour). Default 5.
   int full_search_every_frames = 5;
+  /// A band whose length in one eye is below this fraction of its length in the other eye is
+  /// taken as partly hidden there and not triangulated (see the file comment); 0 disables.
+  /// The lengths of whole bands agree within ~5 %. In [0, 1]. Default 0.9.
+  double truncation_length_ratio = 0.9;
   /// Frame period assumed when stamps do not increase. Unit: s. Default 0.04.
   double nominal_frame_period_s = 0.04;
 };
@@ -105,6 +117,8 @@ class MarkerTracker {
     bool alive = false;
     int missed = 0;
     double half_extent_px = 6.0;
+    /// The band's recent length when whole (0: not known yet). Unit: px.
+    double whole_length_px = 0.0;
     cv::Point2d predicted{0.0, 0.0};
     double sigma_px = 0.0;
     /// A lost track's re-acquisition window for this frame (empty: none).
@@ -132,7 +146,9 @@ class MarkerTracker {
 
   bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
                         StereoObservation& out);
-  void full_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  /// Detects in whole images and names markers by geometry (and identity memory); returns how
+  /// many were named in both eyes. Touches no track.
+  std::size_t search_whole_images(const cv::Mat& left, const cv::Mat& right, Assignment& best);
   void drop_inconsistent_tracks(const StereoObservation& out);
   bool roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
   void associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
@@ -140,6 +156,10 @@ class MarkerTracker {
   /// Fills `out` from `assignment`, checks epipolar and 3D consistency; returns false when the
   /// 3D geometry contradicts the model.
   bool build_observation(const Assignment& assignment, bool check_geometry, StereoObservation& out);
+  /// Flags the eye in which the band is partly hidden; returns false when the pair must not be
+  /// triangulated for that reason.
+  bool pair_is_whole(std::size_t marker, const MarkerBlob& left, const MarkerBlob& right,
+                     StereoMarkerObservation& o);
   void update_tracks(const Assignment& assignment, bool reinitialise);
   void predict_all(double dt);
   /// Sets each lost track's re-acquisition window; returns false when a lost marker has none.
@@ -162,6 +182,8 @@ class MarkerTracker {
   int frames_with_lost_ = 0;
   // Consecutive frames each marker was tracked in both eyes without a valid stereo pair.
   std::array<int, kMarkerCount> unpaired_frames_{};
+  /// [eye][marker]: flagged partly hidden in this frame's observation.
+  std::array<std::array<bool, kMarkerCount>, 2> truncated_now_{};
   bool have_stamp_ = false;
   Timestamp last_stamp_{0};
   Timestamp stamp_{0};

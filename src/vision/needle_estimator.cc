@@ -77,6 +77,22 @@ NeedleEstimator::NeedleEstimator(const NeedleModel& model, const NeedleEstimator
   require(config.forget_after_s > 0.0, "forget_after_s must be > 0");
 }
 
+NeedleEstimator::NeedleEstimator(const NeedleModel& model, const StereoRig& rig,
+                                 const NeedleEstimatorConfig& config)
+    : NeedleEstimator(model, config) {
+  image_fit_ = std::make_unique<ImagePoseFit>(rig, model, config.image_fit);
+}
+
+Matrix6 NeedleEstimator::prior_covariance(double age_s) const {
+  // 1 mm/s and 0.5 rad/s random walks since the last measurement, on top of its covariance.
+  const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
+  const double age = std::max(age_s, 1e-3);
+  Matrix6 prior = covariance_;
+  prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (1e-6 * age + floor2);
+  prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (0.25 * age + 1e-4);
+  return prior;
+}
+
 void NeedleEstimator::reset() {
   initialised_ = false;
   X_EN_ = Pose::Identity();
@@ -152,7 +168,8 @@ void NeedleEstimator::predict(double dt, Pose& X_pred) const {
   X_pred.translation() = X_EN_.translation() + v_E_ * dt;
 }
 
-NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp stamp) {
+NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp stamp,
+                                       const StereoObservation* observation) {
   NeedleEstimate est;
   est.stamp = stamp;
   std::size_t count = 0;
@@ -178,10 +195,31 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   Matrix6 cov = Matrix6::Zero();
   double residual = 0.0;
   bool have = false;
+  bool constrained = count >= 2;
+  const bool images = image_fit_ != nullptr && observation != nullptr && config_.use_images;
   if (count == 3) {
     residual = fit_three(p_E, X_meas, cov);
     have = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
     est.state = NeedleTrackState::kTracked;
+  } else if (images && initialised_ && since_measurement <= config_.partial_max_age_s) {
+    const ImagePoseFitResult fit =
+        image_fit_->fit(*observation, X_pred, prior_covariance(since_measurement));
+    // Four eye observations are two markers' worth; fewer only carry the pose for a while.
+    constrained = fit.ok && fit.observations >= 4;
+    const bool recent_enough =
+        constrained || (config_.single_marker_max_age_s > 0.0 && stamp >= last_constrained_ &&
+                        to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s);
+    have = fit.ok && recent_enough;
+    if (have) {
+      X_meas = fit.X_EN;
+      cov = fit.covariance;
+      // The across-band RMS in pixels, as metres at the needle's depth.
+      const double depth_m = std::max(X_pred.translation().z(), 1e-3);
+      residual = fit.rms_across_px * depth_m / image_fit_->focal_length_px();
+      est.markers_used = 0;
+      for (const auto& eyes : fit.used) est.markers_used += (eyes[0] || eyes[1]) ? 1 : 0;
+    }
+    est.state = NeedleTrackState::kPartial;
   } else if (count == 2 && initialised_ && since_measurement <= config_.partial_max_age_s) {
     have = fit_two(markers_E, X_pred, X_meas, residual) && residual <= config_.max_fit_residual_m &&
            X_meas.matrix().allFinite();
@@ -194,11 +232,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
       }
       const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
       const double variance = std::max(residual * residual, floor2);
-      Matrix6 prior = covariance_;
-      const double age = std::max(since_measurement, 1e-3);
-      prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (1e-6 * age + floor2);
-      prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (0.25 * age + 1e-4);
-      cov = (information / variance + prior.inverse()).inverse();
+      cov = (information / variance + prior_covariance(since_measurement).inverse()).inverse();
     }
     est.state = NeedleTrackState::kPartial;
   } else if (count == 1 && initialised_ && config_.single_marker_max_age_s > 0.0 &&
@@ -213,10 +247,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
       for (std::size_t i = 0; i < kMarkerCount; ++i) {
         if (markers_E[i].valid) information += point_information(model_.marker_N(kAllMarkers[i]));
       }
-      Matrix6 prior = covariance_;
-      const double age = std::max(to_seconds(stamp - last_constrained_), 1e-3);
-      prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (1e-6 * age + floor2);
-      prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (0.25 * age + 1e-4);
+      const Matrix6 prior = prior_covariance(to_seconds(stamp - last_constrained_));
       cov = (information / floor2 + prior.inverse()).inverse();
     }
     est.state = NeedleTrackState::kPartial;
@@ -269,7 +300,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   covariance_ = cov;
   last_update_ = stamp;
   last_measurement_ = stamp;
-  if (count >= 2) last_constrained_ = stamp;
+  if (constrained) last_constrained_ = stamp;
   est.X_EN = X_EN_;
   est.X_EN_measured = X_meas;
   est.v_E = v_E_;

@@ -3,15 +3,23 @@
 // from the fit residual, and an alpha-beta (constant-velocity) filter over time that rejects
 // outliers. Two-marker frames update the previous pose with the smallest motion that explains
 // them (the rotation about the line through the two markers is kept from the prediction);
-// one-marker frames, for a short time, only translate the prediction onto the marker.
+// one-marker frames, for a short time, only translate the prediction onto the marker. Given the
+// cameras and the 2D observation, such frames are instead fitted to what the images show of the
+// bands (one-eye markers, band directions, partly hidden bands; image_pose_fit.h), regularised
+// by the prediction; a frame counts as constrained when it shows two markers' worth (four eye
+// observations).
 #pragma once
 
 #include <Eigen/Core>
 #include <array>
+#include <memory>
 
 #include "core/frames.h"
 #include "core/time.h"
+#include "vision/image_pose_fit.h"
 #include "vision/needle_model.h"
+#include "vision/stereo_observation.h"
+#include "vision/stereo_rig.h"
 #include "vision/triangulator.h"
 
 namespace needlepick {
@@ -45,6 +53,16 @@ struct NeedleEstimatorConfig {
   /// Without any usable measurement for this long the filter forgets the needle. Unit: s.
   /// Default 1.0.
   double forget_after_s = 1.0;
+  /// Frames with fewer than three triangulated markers are fitted to the marker bands in the
+  /// images (image_pose_fit.h) when the estimator has the cameras and the observation; false
+  /// keeps the point-only completion described above. Default true.
+  bool use_images = true;
+  ImagePoseFitConfig image_fit;
+  /// A triangulated marker farther than this from where this frame's fit (X_EN_measured) puts
+  /// it is reported invalid (MarkerRejection::kInconsistent; see estimate_needle() in
+  /// perception.h); 0 disables.
+  /// Unit: m. Default 0.0015.
+  double inconsistent_marker_m = 0.0015;
 };
 
 enum class NeedleTrackState {
@@ -82,10 +100,17 @@ class NeedleEstimator {
  public:
   /// Keeps a reference to `model`. Throws std::invalid_argument on a bad config.
   NeedleEstimator(const NeedleModel& model, const NeedleEstimatorConfig& config = {});
+  /// With the cameras (kept by reference): partial frames use the image fit when update() is
+  /// given the observation.
+  NeedleEstimator(const NeedleModel& model, const StereoRig& rig,
+                  const NeedleEstimatorConfig& config = {});
 
   const NeedleEstimatorConfig& config() const { return config_; }
 
-  NeedleEstimate update(const Markers3d& markers_E, Timestamp stamp);
+  /// `observation`: the 2D observation the markers were triangulated from (nullptr: points
+  /// only).
+  NeedleEstimate update(const Markers3d& markers_E, Timestamp stamp,
+                        const StereoObservation* observation = nullptr);
   void reset();
 
   /// Stateless rigid fit of the model markers to three measured points (Umeyama without
@@ -98,9 +123,12 @@ class NeedleEstimator {
                double& residual) const;
   bool fit_one(const Markers3d& markers_E, const Pose& X_EN_prior, Pose& X_EN) const;
   void predict(double dt, Pose& X_pred) const;
+  /// The last measurement's covariance grown by `age` seconds of random walk.
+  Eigen::Matrix<double, 6, 6> prior_covariance(double age_s) const;
 
   const NeedleModel& model_;
   NeedleEstimatorConfig config_;
+  std::unique_ptr<ImagePoseFit> image_fit_;
   bool initialised_ = false;
   Pose X_EN_ = Pose::Identity();
   Vector3 v_E_ = Vector3::Zero();

@@ -11,8 +11,26 @@ Perception::Perception(StereoRig rig, const VisionConfig& config)
       triangulator_(std::make_unique<Triangulator>(*rig_, config.triangulator)),
       tracker_(std::make_unique<MarkerTracker>(*rig_, *model_, *triangulator_, config.detector,
                                                config.tracker)),
-      estimator_(std::make_unique<NeedleEstimator>(*model_, config.estimator)),
+      estimator_(std::make_unique<NeedleEstimator>(*model_, *rig_, config.estimator)),
       frame_check_(config.frame_check) {}
+
+void estimate_needle(Triangulator& triangulator, NeedleEstimator& estimator,
+                     const NeedleModel& model, PerceptionOutput& out) {
+  out.markers_E = triangulator.triangulate_markers(out.observation, out.capture_stamp);
+  out.needle = estimator.update(out.markers_E, out.capture_stamp, &out.observation);
+  const double gate_m = estimator.config().inconsistent_marker_m;
+  if (gate_m <= 0.0 || out.needle.state == NeedleTrackState::kLost) return;
+  for (std::size_t i = 0; i < kMarkerCount; ++i) {
+    Marker3d& m = out.markers_E[i];
+    if (!m.valid) continue;
+    const Vector3 fitted_E = out.needle.X_EN_measured * model.marker_N(kAllMarkers[i]);
+    if ((m.p_E - fitted_E).norm() <= gate_m) continue;
+    m.valid = false;
+    m.p_E = Vector3::Zero();
+    m.confidence = 0.0;
+    m.rejection = MarkerRejection::kInconsistent;
+  }
+}
 
 Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clock* clock,
                                              Timestamp output_stamp) {
@@ -31,8 +49,7 @@ Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clo
   out.seq = frame.seq;
   out.capture_stamp = frame.capture_stamp;
   tracker_->step(frame.left, frame.right, frame.capture_stamp, out.observation);
-  out.markers_E = triangulator_->triangulate_markers(out.observation, frame.capture_stamp);
-  out.needle = estimator_->update(out.markers_E, frame.capture_stamp);
+  estimate_needle(*triangulator_, *estimator_, *model_, out);
   out.output_stamp = clock != nullptr ? clock->now() : output_stamp;
   out.latency =
       out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};

@@ -37,6 +37,14 @@ struct PerceptionOutput {
   NeedleEstimate needle;
 };
 
+/// The estimation half of a perception step, shared by Perception and the threaded pipeline
+/// (which tracks on another thread): triangulates `out.observation`, taken at
+/// `out.capture_stamp`, into `out.markers_E`; updates `out.needle` from them and the
+/// observation; then invalidates the markers that contradict this frame's fit
+/// (NeedleEstimatorConfig::inconsistent_marker_m, MarkerRejection::kInconsistent).
+void estimate_needle(Triangulator& triangulator, NeedleEstimator& estimator,
+                     const NeedleModel& model, PerceptionOutput& out);
+
 class Perception {
  public:
   /// Throws std::invalid_argument when a stage rejects its configuration (start-up only).

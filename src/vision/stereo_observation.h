@@ -19,6 +19,13 @@ struct MarkerObservation {
   double area_px = 0.0;
   /// Detection confidence in [0, 1] (greenness and agreement with the prediction).
   double confidence = 0.0;
+  /// Length of the band along its axis (MarkerBlob::length_px). Unit: px.
+  double length_px = 0.0;
+  /// Unit direction of the band in the image (MarkerBlob::axis; sign arbitrary).
+  cv::Point2d axis{1.0, 0.0};
+  /// The band looked partly hidden in this eye (clearly shorter than in the other one) and
+  /// p_px was moved back along it to where the whole band's centroid is (see marker_tracker.h).
+  bool truncated = false;
 };
 
 /// One marker in both eyes.

@@ -32,7 +32,10 @@ struct TriangulatorConfig {
 };
 
 /// Why a marker has no 3D position this frame.
-enum class MarkerRejection { kNone, kNotObserved, kReprojection, kDepth, kJump };
+/// Why a marker has no valid 3D position. kInconsistent: triangulated, but farther than
+/// NeedleEstimatorConfig::inconsistent_marker_m from where this frame's needle fit puts it
+/// (a band partly hidden in a way the length check missed, a wrong pairing).
+enum class MarkerRejection { kNone, kNotObserved, kReprojection, kDepth, kJump, kInconsistent };
 
 /// A triangulated point before temporal gating.
 struct TriangulatedPoint {

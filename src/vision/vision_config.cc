@@ -85,6 +85,8 @@ MarkerTrackerConfig parse_tracker(ConfigReader r) {
   c.reacquire_half_px = r.number("reacquire_half_px", c.reacquire_half_px, 4.0, 5000.0);
   c.full_search_every_frames =
       r.integer("full_search_every_frames", c.full_search_every_frames, 1, 1000);
+  c.truncation_length_ratio =
+      r.number("truncation_length_ratio", c.truncation_length_ratio, 0.0, 1.0);
   c.nominal_frame_period_s =
       r.number("nominal_frame_period_s", c.nominal_frame_period_s, 1e-4, 1.0);
   r.finish();
@@ -121,6 +123,18 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   c.outlier_angle_rad = r.number("outlier_angle_rad", c.outlier_angle_rad, 1e-4, 3.2);
   c.outlier_reset_frames = r.integer("outlier_reset_frames", c.outlier_reset_frames, 1, 1000);
   c.forget_after_s = r.number("forget_after_s", c.forget_after_s, 1e-3, 3600.0);
+  c.use_images = r.boolean("use_images", c.use_images);
+  c.inconsistent_marker_m = r.number("inconsistent_marker_m", c.inconsistent_marker_m, 0.0, 0.05);
+  {
+    ConfigReader f = r.optional_object("image_fit");
+    ImagePoseFitConfig& g = c.image_fit;
+    g.centroid_std_px = f.number("centroid_std_px", g.centroid_std_px, 1e-3, 100.0);
+    g.axis_std_floor_rad = f.number("axis_std_floor_rad", g.axis_std_floor_rad, 1e-4, 3.2);
+    g.min_axis_length_px = f.number("min_axis_length_px", g.min_axis_length_px, 0.0, 1000.0);
+    g.outlier_sigma = f.number("outlier_sigma", g.outlier_sigma, 0.5, 1000.0);
+    g.iterations = f.integer("iterations", g.iterations, 1, 50);
+    f.finish();
+  }
   r.finish();
   return c;
 }
@@ -197,6 +211,7 @@ nlohmann::json to_json(const VisionConfig& c) {
                   {"identity_memory_gate_m", t.identity_memory_gate_m},
                   {"reacquire_half_px", t.reacquire_half_px},
                   {"full_search_every_frames", t.full_search_every_frames},
+                  {"truncation_length_ratio", t.truncation_length_ratio},
                   {"nominal_frame_period_s", t.nominal_frame_period_s}};
   const TriangulatorConfig& g = c.triangulator;
   j["triangulator"] = {{"max_reprojection_error_px", g.max_reprojection_error_px},
@@ -217,7 +232,15 @@ nlohmann::json to_json(const VisionConfig& c) {
                     {"outlier_position_m", e.outlier_position_m},
                     {"outlier_angle_rad", e.outlier_angle_rad},
                     {"outlier_reset_frames", e.outlier_reset_frames},
-                    {"forget_after_s", e.forget_after_s}};
+                    {"forget_after_s", e.forget_after_s},
+                    {"use_images", e.use_images},
+                    {"inconsistent_marker_m", e.inconsistent_marker_m},
+                    {"image_fit",
+                     {{"centroid_std_px", e.image_fit.centroid_std_px},
+                      {"axis_std_floor_rad", e.image_fit.axis_std_floor_rad},
+                      {"min_axis_length_px", e.image_fit.min_axis_length_px},
+                      {"outlier_sigma", e.image_fit.outlier_sigma},
+                      {"iterations", e.image_fit.iterations}}}};
   const FrameCheckConfig& f = c.frame_check;
   j["frame_check"] = {{"max_identical_frames", f.max_identical_frames},
                       {"sampled_rows", f.sampled_rows},

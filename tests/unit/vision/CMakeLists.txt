@@ -9,5 +9,6 @@ needlepick_add_test(NAME vision_test
     stereo_source_test.cc
     vision_config_test.cc
     frame_check_test.cc
+    image_pose_fit_test.cc
   LIBS needlepick_vision LABELS unit)
 include(tool_marker.cmake)
