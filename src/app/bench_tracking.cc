@@ -593,6 +593,7 @@ nlohmann::json frame_record(const FrameTruth& ft, const RenderTruth& truth,
   return {{"frame", ft.index},
           {"needle", needle_track_state_name(out.needle.state)},
           {"markers_used", out.needle.markers_used},
+          {"search", static_cast<int>(out.observation.mode)},
           {"outlier", out.needle.outlier},
           {"normal_error_deg", std::acos(c) * 180.0 / kPi},
           {"markers", markers}};

@@ -118,14 +118,17 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
                                                  ? Eigen::Vector2d((b_px - a_px) / expected_length)
                                                  : Eigen::Vector2d::UnitX();
       const Eigen::Vector2d observed_axis(o.axis.x, o.axis.y);
-      t.has_direction =
-          o.length_px >= config_.min_axis_length_px && std::abs(observed_axis.norm() - 1.0) < 1e-3;
+      // A stub's shape follows the occluder's edge as much as the band: only (nearly) whole
+      // bands give a direction.
+      t.has_direction = o.length_px >= config_.min_axis_length_px &&
+                        o.length_px >= 0.8 * expected_length &&
+                        std::abs(observed_axis.norm() - 1.0) < 1e-3;
       t.axis = t.has_direction ? observed_axis : predicted_axis;
-      t.sigma_across_px = config_.centroid_std_px;
       // A band shorter than expected is partly hidden: its centroid may be off along it by up
-      // to half the missing length.
-      t.sigma_along_px =
-          config_.centroid_std_px + 0.5 * std::max(0.0, expected_length - o.length_px);
+      // to half the missing length, and (cut obliquely, or only a sliver left) a little across.
+      const double missing_px = std::max(0.0, expected_length - o.length_px);
+      t.sigma_across_px = config_.centroid_std_px + 0.1 * missing_px;
+      t.sigma_along_px = config_.centroid_std_px + 0.5 * missing_px;
       t.sigma_direction_rad =
           std::max(config_.axis_std_floor_rad, 0.6 / std::max(o.length_px, 1e-3));
       terms.push_back(t);

@@ -294,11 +294,13 @@ bool MarkerTracker::plan_reacquisition(cv::Size image_size) {
 }
 
 void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
-                                         std::array<double, kMarkerCount>& innovation) {
+                                         std::array<double, kMarkerCount>& innovation,
+                                         std::size_t skip) {
   struct Option {
     double distance;
     std::size_t marker;
     int blob;
+    bool reacquiring;
   };
   std::array<Option, kMarkerCount * 16> options{};
   std::size_t n_options = 0;
@@ -307,6 +309,7 @@ void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>&
     const Track& t = tracks_[static_cast<std::size_t>(eye)][m];
     chosen[m] = -1;
     innovation[m] = 0.0;
+    if (m == skip) continue;
     const bool reacquiring = !manual_ && !t.alive && !t.reacquire.empty();
     if (!t.initialised || (!manual_ && !t.alive && !reacquiring)) continue;
     const double gate = (manual_ && !t.alive) ? config_.max_window_half_px
@@ -316,11 +319,17 @@ void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>&
     const cv::Point2d centre = reacquiring ? t.reacquire_centre : t.predicted;
     for (std::size_t b = 0; b < blobs.size() && n_options < options.size(); ++b) {
       const double d = cv::norm(blobs[b].centroid_px - centre);
-      if (d <= gate) options[n_options++] = {d, m, static_cast<int>(b)};
+      if (d <= gate) options[n_options++] = {d, m, static_cast<int>(b), reacquiring};
     }
   }
+  // Live tracks choose first: a lost marker's wide re-acquisition window must not take the blob
+  // a neighbouring marker is being tracked on (with two markers hidden under the instrument,
+  // the nearest green blob to the rigid prediction is often the visible neighbour).
   std::sort(options.begin(), options.begin() + static_cast<std::ptrdiff_t>(n_options),
-            [](const Option& a, const Option& b) { return a.distance < b.distance; });
+            [](const Option& a, const Option& b) {
+              if (a.reacquiring != b.reacquiring) return !a.reacquiring;
+              return a.distance < b.distance;
+            });
   std::array<bool, 64> blob_used{};
   for (std::size_t i = 0; i < n_options; ++i) {
     const Option& o = options[i];
@@ -379,6 +388,46 @@ bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, 
     assignment.left[worst_m] = -1;
     assignment.right[worst_m] = -1;
     consistent = build_observation(assignment, true, out);
+  }
+  if (!manual && consistent && out.stereo_count == 0) {
+    // Nothing paired, one marker seen by the left eye only and another by the right eye only:
+    // the younger of the two one-eye tracks has usually taken the blob the other marker's
+    // second eye should have (a hidden marker re-acquired on its visible neighbour). Without it,
+    // that eye is associated again.
+    int young_eye = -1;
+    std::size_t young_m = kMarkerCount;
+    std::array<bool, 2> one_eye_somewhere{};
+    for (std::size_t m = 0; m < kMarkerCount; ++m) {
+      const bool l = assignment.left[m] >= 0, r = assignment.right[m] >= 0;
+      if (l != r) one_eye_somewhere[l ? kLeft : kRight] = true;
+    }
+    if (one_eye_somewhere[kLeft] && one_eye_somewhere[kRight]) {
+      int youngest = std::numeric_limits<int>::max();
+      for (std::size_t m = 0; m < kMarkerCount; ++m) {
+        const bool l = assignment.left[m] >= 0, r = assignment.right[m] >= 0;
+        if (l == r) continue;
+        const int e = l ? kLeft : kRight;
+        const int age = tracks_[static_cast<std::size_t>(e)][m].age_frames;
+        if (age < youngest) {
+          youngest = age;
+          young_eye = e;
+          young_m = m;
+        }
+      }
+    }
+    if (young_eye >= 0) {
+      Assignment retry = assignment;
+      associate_in_windows(young_eye, young_eye == kLeft ? retry.left : retry.right,
+                           young_eye == kLeft ? retry.innovation_left : retry.innovation_right,
+                           young_m);
+      StereoObservation again;
+      if (build_observation(retry, true, again) && again.stereo_count > 0) {
+        assignment = retry;
+        out = again;
+      } else {
+        consistent = build_observation(assignment, true, out);
+      }
+    }
   }
   if (!consistent || (!manual && out.stereo_count == 0)) {
     if (!manual) return false;
@@ -533,6 +582,7 @@ void MarkerTracker::update_tracks(const Assignment& a, bool reinitialise) {
       } else {
         init_track(t, blob);
       }
+      t.age_frames = continues ? t.age_frames + 1 : 0;
       t.initialised = true;
       t.alive = true;
       t.missed = 0;

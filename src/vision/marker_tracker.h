@@ -117,6 +117,8 @@ class MarkerTracker {
     bool alive = false;
     int missed = 0;
     double half_extent_px = 6.0;
+    /// Frames since the track was (re)started on a blob.
+    int age_frames = 0;
     /// The band's recent length when whole (0: not known yet). Unit: px.
     double whole_length_px = 0.0;
     cv::Point2d predicted{0.0, 0.0};
@@ -151,8 +153,10 @@ class MarkerTracker {
   std::size_t search_whole_images(const cv::Mat& left, const cv::Mat& right, Assignment& best);
   void drop_inconsistent_tracks(const StereoObservation& out);
   bool roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  /// `skip`: a marker left out (kMarkerCount: none).
   void associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
-                            std::array<double, kMarkerCount>& innovation);
+                            std::array<double, kMarkerCount>& innovation,
+                            std::size_t skip = kMarkerCount);
   /// Fills `out` from `assignment`, checks epipolar and 3D consistency; returns false when the
   /// 3D geometry contradicts the model.
   bool build_observation(const Assignment& assignment, bool check_geometry, StereoObservation& out);

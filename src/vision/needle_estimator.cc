@@ -9,6 +9,9 @@ namespace needlepick {
 namespace {
 
 using Matrix6 = Eigen::Matrix<double, 6, 6>;
+/// Per partial frame, the rotation rate learnt from whole fits fades by this factor (the
+/// assistant's wrist does not keep turning at a constant rate for long).
+constexpr double kPartialRateDecay = 0.5;
 
 Rotation rotation_exp(const Vector3& w) {
   const double angle = w.norm();
@@ -100,6 +103,7 @@ void NeedleEstimator::reset() {
   w_E_.setZero();
   covariance_.setZero();
   outliers_in_row_ = 0;
+  last_was_three_ = false;
 }
 
 double NeedleEstimator::fit_three(const std::array<Vector3, kMarkerCount>& p_E, Pose& X_EN,
@@ -265,7 +269,13 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   if (initialised_) {
     const Vector3 r_p = X_meas.translation() - X_pred.translation();
     const Vector3 r_w = rotation_log(X_meas.linear() * X_pred.linear().transpose());
-    if (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad) {
+    // A whole three-marker fit after frames the pose was only completed from the prior (or not
+    // seen at all) outranks that prediction: it restarts the filter at once.
+    const bool overrides_prediction = count == 3 && !last_was_three_;
+    if (overrides_prediction &&
+        (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad)) {
+      restart = true;
+    } else if (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad) {
       // A one-marker frame never restarts the filter: it cannot tell a move from a wrong marker.
       if (count < 2 || ++outliers_in_row_ < config_.outlier_reset_frames) {
         est.state = NeedleTrackState::kLost;
@@ -286,7 +296,14 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
               .toRotationMatrix();
       if (dt > 0.0) {
         v_E_ += (config_.position_beta / dt) * r_p;
-        w_E_ += (config_.rotation_beta / dt) * r_w;
+        // The rotation rate is learnt only from whole three-marker fits: a partial frame's
+        // rotation leans on the prediction itself, and feeding it back makes the estimate spin
+        // while markers stay hidden.
+        if (count == 3) {
+          w_E_ += (config_.rotation_beta / dt) * r_w;
+        } else {
+          w_E_ *= kPartialRateDecay;
+        }
       }
     }
   }
@@ -301,6 +318,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   last_update_ = stamp;
   last_measurement_ = stamp;
   if (constrained) last_constrained_ = stamp;
+  last_was_three_ = count == 3;
   est.X_EN = X_EN_;
   est.X_EN_measured = X_meas;
   est.v_E = v_E_;

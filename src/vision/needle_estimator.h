@@ -139,6 +139,8 @@ class NeedleEstimator {
   /// Last update from two or more markers.
   Timestamp last_constrained_{0};
   int outliers_in_row_ = 0;
+  /// The last accepted update was a three-marker fit.
+  bool last_was_three_ = false;
 };
 
 }  // namespace needlepick
