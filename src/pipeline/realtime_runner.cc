@@ -352,7 +352,7 @@ void RealtimeRunner::estimation_loop() {
     out.seq = p.frame.seq;
     out.capture_stamp = p.frame.capture_stamp;
     out.observation = t->observation;
-    estimate_needle(triangulator_, estimator_, needle_model_, out);
+    estimate_needle(triangulator_, estimator_, needle_model_, out, &p.frame.left, &p.frame.right);
     out.output_stamp = monotonic_now();
     out.latency =
         out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};

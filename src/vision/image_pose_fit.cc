@@ -13,8 +13,9 @@ namespace {
 
 using Matrix6 = Eigen::Matrix<double, 6, 6>;
 using Vector6 = Eigen::Matrix<double, 6, 1>;
-/// At most 3 markers × 2 eyes × 3 residuals (across, along, direction).
-constexpr int kMaxResiduals = static_cast<int>(kMarkerCount) * 2 * 3;
+/// At most 3 markers × 2 eyes × 3 residuals (across, along, direction), plus the wire points.
+constexpr int kMaxWireSamples = 64;
+constexpr int kMaxResiduals = static_cast<int>(kMarkerCount) * 2 * 3 + 2 * kMaxWireSamples;
 using Residuals = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxResiduals, 1>;
 using Jacobian = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kMaxResiduals, 6>;
 
@@ -46,6 +47,28 @@ struct EyeTerm {
   double sigma_direction_rad = 0.1;
 };
 
+/// A point of the bare wire found in one eye.
+struct WireTerm {
+  bool right = false;
+  Vector3 p_N = Vector3::Zero();
+  Eigen::Vector2d m_px = Eigen::Vector2d::Zero();     // undistorted
+  Eigen::Vector2d normal = Eigen::Vector2d::UnitY();  // unit, across the arc (undistorted)
+};
+
+/// Bilinear grey level (0.114 B + 0.587 G + 0.299 R) of an 8-bit BGR image; -1 outside.
+double grey_at(const cv::Mat& bgr, double x, double y) {
+  const int x0 = static_cast<int>(std::floor(x));
+  const int y0 = static_cast<int>(std::floor(y));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= bgr.cols || y0 + 1 >= bgr.rows) return -1.0;
+  const double fx = x - x0, fy = y - y0;
+  auto g = [&](int xx, int yy) {
+    const cv::Vec3b& p = bgr.at<cv::Vec3b>(yy, xx);
+    return 0.114 * p[0] + 0.587 * p[1] + 0.299 * p[2];
+  };
+  return (1 - fy) * ((1 - fx) * g(x0, y0) + fx * g(x0 + 1, y0)) +
+         fy * ((1 - fx) * g(x0, y0 + 1) + fx * g(x0 + 1, y0 + 1));
+}
+
 }  // namespace
 
 void validate(const ImagePoseFitConfig& c) {
@@ -57,6 +80,14 @@ void validate(const ImagePoseFitConfig& c) {
   require(c.min_axis_length_px >= 0.0, "min_axis_length_px", "must be >= 0");
   require(c.outlier_sigma > 0.0, "outlier_sigma", "must be > 0");
   require(c.iterations >= 1 && c.iterations <= 50, "iterations", "must be in [1, 50]");
+  require(c.wire_samples >= 0 && c.wire_samples <= kMaxWireSamples, "wire_samples",
+          "must be in [0, 64]");
+  require(c.wire_band_clearance >= 0.0 && c.wire_band_clearance < 0.5, "wire_band_clearance",
+          "must be in [0, 0.5)");
+  require(c.wire_search_px >= 1.0 && c.wire_search_px <= 100.0, "wire_search_px",
+          "must be in [1, 100]");
+  require(c.wire_min_contrast > 0.0, "wire_min_contrast", "must be > 0");
+  require(c.wire_std_px > 0.0, "wire_std_px", "must be > 0");
 }
 
 ImagePoseFit::ImagePoseFit(const StereoRig& rig, const NeedleModel& model,
@@ -66,7 +97,8 @@ ImagePoseFit::ImagePoseFit(const StereoRig& rig, const NeedleModel& model,
 }
 
 ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const Pose& X_prior,
-                                     const Matrix6& prior_covariance) const {
+                                     const Matrix6& prior_covariance, const cv::Mat* left_bgr,
+                                     const cv::Mat* right_bgr) const {
   ImagePoseFitResult result;
   if (!X_prior.matrix().allFinite() || !prior_covariance.allFinite()) return result;
   const Eigen::LDLT<Matrix6> prior_ldlt(prior_covariance);
@@ -136,7 +168,91 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
   }
   if (terms.empty()) return result;
 
+  // The bare wire, searched once around where the prior puts it.
+  std::vector<WireTerm> wire;
+  for (int e = 0; e < 2 && config_.wire_samples > 0; ++e) {
+    const cv::Mat* image = e == 0 ? left_bgr : right_bgr;
+    if (image == nullptr || image->type() != CV_8UC3 || image->size() != rig_.image_size()) {
+      continue;
+    }
+    const Eye eye = e == 0 ? Eye::kLeft : Eye::kRight;
+    std::vector<cv::Point3d> points;
+    std::vector<double> fractions;
+    for (int k = 0; k < config_.wire_samples; ++k) {
+      const double s = (k + 0.5) / config_.wire_samples;
+      bool near_band = false;
+      for (double s_band : model_.config().marker_arc_fractions) {
+        near_band = near_band || std::abs(s - s_band) < half_band + config_.wire_band_clearance;
+      }
+      if (near_band) continue;
+      const Vector3 p = needle_point(X_prior, model_, s);
+      const Vector3 q = p + 1e-4 * needle_tangent(X_prior, model_, s);
+      points.emplace_back(p.x(), p.y(), p.z());
+      points.emplace_back(q.x(), q.y(), q.z());
+      fractions.push_back(s);
+    }
+    if (fractions.empty()) continue;
+    std::vector<cv::Point2d> px;
+    rig_.project(eye, points, px);
+    const double depth = std::max(rig_.depth_m(eye, X_prior.translation()), 1e-3);
+    const double half_width_px =
+        std::max(1.5, 0.5 * model_.config().wire_diameter_m * rig_.K(eye)(0, 0) / depth);
+    const double side_px = half_width_px + 1.5;  // just off the bar on either side
+    std::vector<cv::Point2d> found, found_plus_normal;
+    std::vector<std::size_t> found_index;
+    for (std::size_t k = 0; k < fractions.size(); ++k) {
+      const cv::Point2d c = px[2 * k];
+      cv::Point2d t = px[2 * k + 1] - c;
+      const double tn = cv::norm(t);
+      if (!(tn > 1e-9)) continue;
+      t /= tn;
+      const cv::Point2d n(-t.y, t.x);
+      const int range = static_cast<int>(std::ceil(config_.wire_search_px));
+      double best = -1.0;
+      int best_o = 0;
+      std::vector<double> response(static_cast<std::size_t>(2 * range + 1), -1.0);
+      for (int o = -range; o <= range; ++o) {
+        const cv::Point2d at = c + o * n;
+        const double centre = grey_at(*image, at.x, at.y);
+        const double before = grey_at(*image, at.x - side_px * n.x, at.y - side_px * n.y);
+        const double after = grey_at(*image, at.x + side_px * n.x, at.y + side_px * n.y);
+        if (centre < 0.0 || before < 0.0 || after < 0.0) continue;
+        // A bright bar: brighter than both sides (a step edge is brighter than one side only).
+        const double contrast = std::min(centre - before, centre - after);
+        response[static_cast<std::size_t>(o + range)] = contrast;
+        if (contrast > best) {
+          best = contrast;
+          best_o = o;
+        }
+      }
+      if (best < config_.wire_min_contrast || std::abs(best_o) == range) continue;
+      // Sub-pixel peak of the response (parabola through the neighbours).
+      const double r0 = response[static_cast<std::size_t>(best_o - 1 + range)];
+      const double r2 = response[static_cast<std::size_t>(best_o + 1 + range)];
+      double offset = best_o;
+      const double denom = r0 - 2.0 * best + r2;
+      if (r0 >= 0.0 && r2 >= 0.0 && denom < 0.0) offset += 0.5 * (r0 - r2) / denom;
+      found.push_back(c + offset * n);
+      found_plus_normal.push_back(c + offset * n + n);
+      found_index.push_back(k);
+    }
+    std::vector<cv::Point2d> found_u, plus_u;
+    rig_.undistort(eye, found, found_u);
+    rig_.undistort(eye, found_plus_normal, plus_u);
+    for (std::size_t i = 0; i < found_u.size(); ++i) {
+      WireTerm w;
+      w.right = e == 1;
+      w.p_N = model_.point_N(fractions[found_index[i]]);
+      w.m_px = {found_u[i].x, found_u[i].y};
+      Eigen::Vector2d n(plus_u[i].x - found_u[i].x, plus_u[i].y - found_u[i].y);
+      if (!(n.norm() > 1e-9) || !w.m_px.allFinite()) continue;
+      w.normal = n.normalized();
+      wire.push_back(w);
+    }
+  }
+
   std::vector<bool> active(terms.size(), true);
+  std::vector<bool> wire_active(wire.size(), true);
   auto residuals = [&](const Vector6& xi, Residuals& r) {
     const Pose X = perturbed(X_prior, xi);
     r.resize(0);
@@ -159,6 +275,13 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
         if (dir.dot(t.axis) < 0.0) dir = -dir;  // a band's axis has no sign
         tmp(n++) = (t.axis.x() * dir.y() - t.axis.y() * dir.x()) / t.sigma_direction_rad;
       }
+    }
+    for (std::size_t k = 0; k < wire.size(); ++k) {
+      if (!wire_active[k]) continue;
+      const WireTerm& w = wire[k];
+      Eigen::Vector2d c_px;
+      const bool ok = project(w.right, X * w.p_N, c_px);
+      tmp(n++) = ok ? w.normal.dot(c_px - w.m_px) / config_.wire_std_px : 1e3;
     }
     r = tmp.head(n);
   };
@@ -214,6 +337,18 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
       }
     }
   }
+  {
+    const Pose X = perturbed(X_prior, xi);
+    for (std::size_t k = 0; k < wire.size(); ++k) {
+      const WireTerm& w = wire[k];
+      Eigen::Vector2d c_px;
+      if (!project(w.right, X * w.p_N, c_px) ||
+          std::abs(w.normal.dot(c_px - w.m_px)) > config_.outlier_sigma * config_.wire_std_px) {
+        wire_active[k] = false;
+        dropped = true;
+      }
+    }
+  }
   const std::size_t remaining =
       static_cast<std::size_t>(std::count(active.begin(), active.end(), true));
   if (remaining == 0) return result;
@@ -231,6 +366,8 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
     result.used[t.marker][t.right ? 1 : 0] = true;
   }
   result.observations = remaining;
+  result.wire_points =
+      static_cast<std::size_t>(std::count(wire_active.begin(), wire_active.end(), true));
   result.rms_across_px = std::sqrt(sum_sq / static_cast<double>(remaining));
   result.X_EN = X;
   result.X_EN.linear() =

@@ -6,6 +6,9 @@
 //  - a marker seen by only one eye still fixes a ray (two constraints);
 //  - a band's direction in the image is the projected tangent of the needle there (one
 //    constraint per eye, two for a band seen by both: the 3D tangent);
+//  - the bare wire between the bands, where it is not hidden, is a bright bar whose position
+//    across the arc is one constraint per point (this is what fixes the rotation about a lone
+//    visible band);
 //  - a band partly hidden in one eye has a centroid displaced *along* the band only; across the
 //    band the centroid is still exact. The along-band weight is lowered by how much shorter the
 //    band looks than the model says it should at the prior pose.
@@ -43,6 +46,17 @@ struct ImagePoseFitConfig {
   double outlier_sigma = 5.0;
   /// Gauss–Newton iterations per fit. Default 5.
   int iterations = 5;
+  /// The bare wire between the bands, when the images are given: this many points along the
+  /// arc (those within `wire_band_clearance` arc fractions of a band are skipped) are looked for
+  /// across the projected arc, within ±wire_search_px of where the prior puts them, as a bright
+  /// bar at least `wire_min_contrast` grey levels above the image on both sides. Each found
+  /// point constrains the pose across the arc (std `wire_std_px`). 0 samples disables.
+  /// Defaults 24, 0.03, 8 px, 30, 0.5 px.
+  int wire_samples = 24;
+  double wire_band_clearance = 0.03;
+  double wire_search_px = 8.0;
+  double wire_min_contrast = 30.0;
+  double wire_std_px = 0.5;
 };
 
 /// Throws std::invalid_argument naming the field.
@@ -59,6 +73,8 @@ struct ImagePoseFitResult {
   std::array<std::array<bool, 2>, kMarkerCount> used{};
   /// RMS of the across-band residuals of the used observations. Unit: px.
   double rms_across_px = 0.0;
+  /// Wire points found in the images and used after outlier rejection.
+  std::size_t wire_points = 0;
 };
 
 class ImagePoseFit {
@@ -71,8 +87,11 @@ class ImagePoseFit {
   /// from and regularised by `X_prior` with covariance `prior_covariance` (same convention as
   /// the result's; must be positive definite). `ok` is false when nothing was observed, the
   /// prior is not invertible or the fit produced a non-finite pose.
+  /// `left_bgr`/`right_bgr` (optional, 8-bit BGR of the rig's size): the frame, for the wire.
   ImagePoseFitResult fit(const StereoObservation& observation, const Pose& X_prior,
-                         const Eigen::Matrix<double, 6, 6>& prior_covariance) const;
+                         const Eigen::Matrix<double, 6, 6>& prior_covariance,
+                         const cv::Mat* left_bgr = nullptr,
+                         const cv::Mat* right_bgr = nullptr) const;
   /// The left eye's horizontal focal length, to express pixel residuals in metres.
   double focal_length_px() const { return rig_.K1()(0, 0); }
 

@@ -725,6 +725,44 @@ std::size_t MarkerTracker::search_whole_images(const cv::Mat& left, const cv::Ma
       }
     }
   }
+  if (!std::isfinite(best_cost)) {
+    // One marker: named only by a recent memory that it is clearly closest to (within half the
+    // memory gate, and nearer by half the smallest marker spacing than to any other recent
+    // memory), so that a lone visible band keeps its name while the instrument hides the other
+    // two, but a stray green blob is never named.
+    double min_spacing = std::numeric_limits<double>::infinity();
+    for (std::size_t u = 0; u < kMarkerCount; ++u) {
+      for (std::size_t v = u + 1; v < kMarkerCount; ++v) {
+        min_spacing = std::min(min_spacing, model_distance(u, v));
+      }
+    }
+    double best_d = std::numeric_limits<double>::infinity();
+    for (const PairCandidate& p : pairs_) {
+      std::array<double, kMarkerCount> d{};
+      d.fill(std::numeric_limits<double>::infinity());
+      for (std::size_t u = 0; u < kMarkerCount; ++u) {
+        const IdentityMemory& mem = memory_[u];
+        if (mem.valid && stamp_ >= mem.stamp &&
+            to_seconds(stamp_ - mem.stamp) <= config_.identity_memory_s) {
+          d[u] = (p.p_E - mem.p_E).norm();
+        }
+      }
+      const auto nearest =
+          static_cast<std::size_t>(std::min_element(d.begin(), d.end()) - d.begin());
+      double second = std::numeric_limits<double>::infinity();
+      for (std::size_t u = 0; u < kMarkerCount; ++u) {
+        if (u != nearest) second = std::min(second, d[u]);
+      }
+      if (d[nearest] > 0.5 * config_.identity_memory_gate_m ||
+          second < d[nearest] + 0.5 * min_spacing || d[nearest] >= best_d) {
+        continue;
+      }
+      best_d = d[nearest];
+      best = Assignment{};
+      best.left[nearest] = p.left;
+      best.right[nearest] = p.right;
+    }
+  }
   std::size_t named = 0;
   for (std::size_t m = 0; m < kMarkerCount; ++m) {
     named += best.left[m] >= 0 && best.right[m] >= 0 ? 1 : 0;

@@ -12,6 +12,8 @@ using Matrix6 = Eigen::Matrix<double, 6, 6>;
 /// Per partial frame, the rotation rate learnt from whole fits fades by this factor (the
 /// assistant's wrist does not keep turning at a constant rate for long).
 constexpr double kPartialRateDecay = 0.5;
+/// Wire points (both eyes) that, with one stereo marker, make a frame count as constrained.
+constexpr std::size_t kConstrainingWirePoints = 6;
 
 Rotation rotation_exp(const Vector3& w) {
   const double angle = w.norm();
@@ -173,7 +175,8 @@ void NeedleEstimator::predict(double dt, Pose& X_pred) const {
 }
 
 NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp stamp,
-                                       const StereoObservation* observation) {
+                                       const StereoObservation* observation,
+                                       const cv::Mat* left_bgr, const cv::Mat* right_bgr) {
   NeedleEstimate est;
   est.stamp = stamp;
   std::size_t count = 0;
@@ -201,15 +204,29 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   bool have = false;
   bool constrained = count >= 2;
   const bool images = image_fit_ != nullptr && observation != nullptr && config_.use_images;
+  // The image fit is available for this frame (it needs a prior).
+  const bool image_fit_possible =
+      images && initialised_ && since_measurement <= config_.partial_max_age_s;
+  bool whole = false;  // a three-marker fit is used
   if (count == 3) {
     residual = fit_three(p_E, X_meas, cov);
-    have = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
+    whole = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
+    // A doubtful three-marker fit (one band partly hidden in a way the length test missed)
+    // is left to the image fit, which weighs each eye's view of each band.
+    if (whole && residual > config_.doubtful_fit_residual_m && image_fit_possible) whole = false;
+  }
+  if (whole) {
+    have = true;
     est.state = NeedleTrackState::kTracked;
-  } else if (images && initialised_ && since_measurement <= config_.partial_max_age_s) {
-    const ImagePoseFitResult fit =
-        image_fit_->fit(*observation, X_pred, prior_covariance(since_measurement));
-    // Four eye observations are two markers' worth; fewer only carry the pose for a while.
-    constrained = fit.ok && fit.observations >= 4;
+  } else if (count == 3 && !image_fit_possible) {
+    est.state = NeedleTrackState::kTracked;  // a rejected fit and nothing to fall back on
+  } else if (image_fit_possible) {
+    const ImagePoseFitResult fit = image_fit_->fit(
+        *observation, X_pred, prior_covariance(since_measurement), left_bgr, right_bgr);
+    // Four eye observations are two markers' worth, and one stereo marker with the wire on
+    // both sides of it is as good; less only carries the pose for a while.
+    constrained = fit.ok && (fit.observations >= 4 ||
+                             (fit.observations >= 2 && fit.wire_points >= kConstrainingWirePoints));
     const bool recent_enough =
         constrained || (config_.single_marker_max_age_s > 0.0 && stamp >= last_constrained_ &&
                         to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s);
@@ -271,7 +288,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
     const Vector3 r_w = rotation_log(X_meas.linear() * X_pred.linear().transpose());
     // A whole three-marker fit after frames the pose was only completed from the prior (or not
     // seen at all) outranks that prediction: it restarts the filter at once.
-    const bool overrides_prediction = count == 3 && !last_was_three_;
+    const bool overrides_prediction = whole && !last_was_three_;
     if (overrides_prediction &&
         (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad)) {
       restart = true;
@@ -299,7 +316,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
         // The rotation rate is learnt only from whole three-marker fits: a partial frame's
         // rotation leans on the prediction itself, and feeding it back makes the estimate spin
         // while markers stay hidden.
-        if (count == 3) {
+        if (whole) {
           w_E_ += (config_.rotation_beta / dt) * r_w;
         } else {
           w_E_ *= kPartialRateDecay;
@@ -318,7 +335,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   last_update_ = stamp;
   last_measurement_ = stamp;
   if (constrained) last_constrained_ = stamp;
-  last_was_three_ = count == 3;
+  last_was_three_ = whole;
   est.X_EN = X_EN_;
   est.X_EN_measured = X_meas;
   est.v_E = v_E_;

@@ -27,6 +27,9 @@ namespace needlepick {
 struct NeedleEstimatorConfig {
   /// A three-marker fit whose RMS residual exceeds this is rejected. Unit: m. Default 0.0015.
   double max_fit_residual_m = 0.0015;
+  /// A three-marker fit with an RMS residual above this (but within max_fit_residual_m) is
+  /// handed to the image fit when that is available. Unit: m. Default 0.0005.
+  double doubtful_fit_residual_m = 0.0005;
   /// Lower bound of the per-point 3D noise used in the covariance, so a lucky zero residual
   /// never claims perfect certainty. Unit: m. Default 0.0002.
   double measurement_std_floor_m = 0.0002;
@@ -108,9 +111,10 @@ class NeedleEstimator {
   const NeedleEstimatorConfig& config() const { return config_; }
 
   /// `observation`: the 2D observation the markers were triangulated from (nullptr: points
-  /// only).
+  /// only); `left_bgr`/`right_bgr`: the frame, for the image fit's wire term (optional).
   NeedleEstimate update(const Markers3d& markers_E, Timestamp stamp,
-                        const StereoObservation* observation = nullptr);
+                        const StereoObservation* observation = nullptr,
+                        const cv::Mat* left_bgr = nullptr, const cv::Mat* right_bgr = nullptr);
   void reset();
 
   /// Stateless rigid fit of the model markers to three measured points (Umeyama without

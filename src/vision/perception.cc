@@ -15,9 +15,11 @@ Perception::Perception(StereoRig rig, const VisionConfig& config)
       frame_check_(config.frame_check) {}
 
 void estimate_needle(Triangulator& triangulator, NeedleEstimator& estimator,
-                     const NeedleModel& model, PerceptionOutput& out) {
+                     const NeedleModel& model, PerceptionOutput& out, const cv::Mat* left_bgr,
+                     const cv::Mat* right_bgr) {
   out.markers_E = triangulator.triangulate_markers(out.observation, out.capture_stamp);
-  out.needle = estimator.update(out.markers_E, out.capture_stamp, &out.observation);
+  out.needle =
+      estimator.update(out.markers_E, out.capture_stamp, &out.observation, left_bgr, right_bgr);
   const double gate_m = estimator.config().inconsistent_marker_m;
   if (gate_m <= 0.0 || out.needle.state == NeedleTrackState::kLost) return;
   for (std::size_t i = 0; i < kMarkerCount; ++i) {
@@ -49,7 +51,7 @@ Result<PerceptionOutput> Perception::process(const StereoFrame& frame, const Clo
   out.seq = frame.seq;
   out.capture_stamp = frame.capture_stamp;
   tracker_->step(frame.left, frame.right, frame.capture_stamp, out.observation);
-  estimate_needle(*triangulator_, *estimator_, *model_, out);
+  estimate_needle(*triangulator_, *estimator_, *model_, out, &frame.left, &frame.right);
   out.output_stamp = clock != nullptr ? clock->now() : output_stamp;
   out.latency =
       out.output_stamp > out.capture_stamp ? out.output_stamp - out.capture_stamp : Duration{0};

@@ -42,8 +42,10 @@ struct PerceptionOutput {
 /// `out.capture_stamp`, into `out.markers_E`; updates `out.needle` from them and the
 /// observation; then invalidates the markers that contradict this frame's fit
 /// (NeedleEstimatorConfig::inconsistent_marker_m, MarkerRejection::kInconsistent).
+/// `left_bgr`/`right_bgr`: the frame's images, for the image fit (may be null).
 void estimate_needle(Triangulator& triangulator, NeedleEstimator& estimator,
-                     const NeedleModel& model, PerceptionOutput& out);
+                     const NeedleModel& model, PerceptionOutput& out,
+                     const cv::Mat* left_bgr = nullptr, const cv::Mat* right_bgr = nullptr);
 
 class Perception {
  public:

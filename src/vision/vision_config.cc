@@ -110,6 +110,8 @@ TriangulatorConfig parse_triangulator(ConfigReader r) {
 NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   NeedleEstimatorConfig c;
   c.max_fit_residual_m = r.number("max_fit_residual_m", c.max_fit_residual_m, 1e-6, 0.05);
+  c.doubtful_fit_residual_m =
+      r.number("doubtful_fit_residual_m", c.doubtful_fit_residual_m, 1e-6, 0.05);
   c.measurement_std_floor_m =
       r.number("measurement_std_floor_m", c.measurement_std_floor_m, 1e-7, 0.01);
   c.partial_max_age_s = r.number("partial_max_age_s", c.partial_max_age_s, 0.0, 60.0);
@@ -133,6 +135,11 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
     g.min_axis_length_px = f.number("min_axis_length_px", g.min_axis_length_px, 0.0, 1000.0);
     g.outlier_sigma = f.number("outlier_sigma", g.outlier_sigma, 0.5, 1000.0);
     g.iterations = f.integer("iterations", g.iterations, 1, 50);
+    g.wire_samples = f.integer("wire_samples", g.wire_samples, 0, 64);
+    g.wire_band_clearance = f.number("wire_band_clearance", g.wire_band_clearance, 0.0, 0.49);
+    g.wire_search_px = f.number("wire_search_px", g.wire_search_px, 1.0, 100.0);
+    g.wire_min_contrast = f.number("wire_min_contrast", g.wire_min_contrast, 0.1, 255.0);
+    g.wire_std_px = f.number("wire_std_px", g.wire_std_px, 1e-3, 100.0);
     f.finish();
   }
   r.finish();
@@ -222,6 +229,7 @@ nlohmann::json to_json(const VisionConfig& c) {
                        {"jump_reset_frames", g.jump_reset_frames}};
   const NeedleEstimatorConfig& e = c.estimator;
   j["estimator"] = {{"max_fit_residual_m", e.max_fit_residual_m},
+                    {"doubtful_fit_residual_m", e.doubtful_fit_residual_m},
                     {"measurement_std_floor_m", e.measurement_std_floor_m},
                     {"partial_max_age_s", e.partial_max_age_s},
                     {"single_marker_max_age_s", e.single_marker_max_age_s},
@@ -240,7 +248,12 @@ nlohmann::json to_json(const VisionConfig& c) {
                       {"axis_std_floor_rad", e.image_fit.axis_std_floor_rad},
                       {"min_axis_length_px", e.image_fit.min_axis_length_px},
                       {"outlier_sigma", e.image_fit.outlier_sigma},
-                      {"iterations", e.image_fit.iterations}}}};
+                      {"iterations", e.image_fit.iterations},
+                      {"wire_samples", e.image_fit.wire_samples},
+                      {"wire_band_clearance", e.image_fit.wire_band_clearance},
+                      {"wire_search_px", e.image_fit.wire_search_px},
+                      {"wire_min_contrast", e.image_fit.wire_min_contrast},
+                      {"wire_std_px", e.image_fit.wire_std_px}}}};
   const FrameCheckConfig& f = c.frame_check;
   j["frame_check"] = {{"max_identical_frames", f.max_identical_frames},
                       {"sampled_rows", f.sampled_rows},
