@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "synthetic_scene.h"
@@ -206,6 +207,82 @@ TEST_CASE("image pose fit refuses no observations, a singular prior and NaN inpu
   ImagePoseFitConfig bad;
   bad.iterations = 0;
   CHECK_THROWS_WITH(ImagePoseFit(rig, model, bad), Catch::Contains("iterations"));
+}
+
+}  // namespace needlepick
+
+namespace needlepick {
+namespace {
+
+/// A dark pair with the whole wire drawn bright (no bands: the observations are given).
+void draw_wire(const StereoRig& rig, const NeedleModel& model, const Pose& X, cv::Mat& left,
+               cv::Mat& right) {
+  for (int e = 0; e < 2; ++e) {
+    const Eye eye = e == 0 ? Eye::kLeft : Eye::kRight;
+    cv::Mat& image = e == 0 ? left : right;
+    image = cv::Mat(rig.image_size(), CV_8UC3, cv::Scalar(40, 40, 60));
+    std::vector<cv::Point3d> p_E;
+    for (int k = 0; k <= 400; ++k) {
+      const Vector3 p = needle_point(X, model, k / 400.0);
+      p_E.emplace_back(p.x(), p.y(), p.z());
+    }
+    std::vector<cv::Point2d> px;
+    rig.project(eye, p_E, px);
+    std::vector<cv::Point> pts;
+    for (const cv::Point2d& q : px) pts.emplace_back(cv::Point(q * 16.0 + cv::Point2d(8, 8)));
+    const double width = rig.K(eye)(0, 0) * model.config().wire_diameter_m / X.translation().z();
+    cv::polylines(image, pts, false, cv::Scalar(225, 228, 230),
+                  static_cast<int>(std::lround(width)), cv::LINE_AA, 4);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("image pose fit uses the bare wire to fix the rotation about a lone visible band",
+          "[vision][image_pose_fit]") {
+  const StereoRig rig = test::load_test_rig();
+  const NeedleModel model;
+  const ImagePoseFit fit(rig, model);
+  std::mt19937 rng(21);
+  double with_sum = 0.0, without_sum = 0.0;
+  std::size_t wire_points = 0;
+  const int trials = 20;
+  for (int trial = 0; trial < trials; ++trial) {
+    const Pose truth = random_pose(rng);
+    // The prior is rolled by ~6° about the tail band's tangent: the tail alone cannot see it.
+    const double s_tail = model.config().marker_arc_fractions[2];
+    const Vector3 at = truth * model.marker_N(MarkerId::kTail);
+    const Vector3 axis = needle_tangent(truth, model, s_tail);
+    const Rotation R(Eigen::AngleAxisd(trial % 2 == 0 ? 0.1 : -0.1, axis));
+    Pose prior = truth;
+    prior.linear() = R * truth.linear();
+    prior.translation() = at + R * (truth.translation() - at);
+    const StereoObservation obs =
+        observe(rig, model, truth, {{{false, false}, {false, false}, {true, true}}});
+    cv::Mat left, right;
+    draw_wire(rig, model, truth, left, right);
+    const ImagePoseFitResult with = fit.fit(obs, prior, loose_prior(), &left, &right);
+    const ImagePoseFitResult without = fit.fit(obs, prior, loose_prior());
+    REQUIRE(with.ok);
+    REQUIRE(without.ok);
+    CHECK(without.wire_points == 0);
+    wire_points += with.wire_points;
+    with_sum += worst_marker_error(model, with.X_EN, truth);
+    without_sum += worst_marker_error(model, without.X_EN, truth);
+  }
+  INFO("mean worst marker error with the wire " << with_sum / trials * 1e3 << " mm, without "
+                                                << without_sum / trials * 1e3 << " mm");
+  CHECK(wire_points > 10u * trials);
+  CHECK(with_sum / trials < 0.0005);
+  CHECK(with_sum < 0.5 * without_sum);
+  // Images of the wrong size are ignored rather than read out of bounds.
+  cv::Mat small(100, 100, CV_8UC3, cv::Scalar::all(255));
+  const Pose truth = random_pose(rng);
+  const StereoObservation obs =
+      observe(rig, model, truth, {{{true, true}, {false, false}, {true, true}}});
+  const ImagePoseFitResult r = fit.fit(obs, truth, loose_prior(), &small, &small);
+  REQUIRE(r.ok);
+  CHECK(r.wire_points == 0);
 }
 
 }  // namespace needlepick

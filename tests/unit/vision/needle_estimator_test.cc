@@ -199,3 +199,44 @@ TEST_CASE("estimator: tracked, partial, outliers and smoothing", "[vision][needl
 }
 
 }  // namespace needlepick
+
+namespace needlepick {
+
+TEST_CASE("estimator: a whole fit after partial frames outranks the prediction",
+          "[vision][needle_estimator]") {
+  const NeedleModel model;
+  NeedleEstimator est(model);
+  std::mt19937 rng(17);
+  const Pose A = random_pose(rng);
+  const Duration dt = from_seconds(0.04);
+  Timestamp t{0};
+  for (int k = 0; k < 5; ++k) {
+    t += dt;
+    REQUIRE(est.update(markers_at(model, A), t).state == NeedleTrackState::kTracked);
+  }
+  // While tracked, a three-marker fit 8 mm away is an outlier (a wrong identity would look so).
+  Pose B = A;
+  B.translation() += Vector3(0.008, 0.0, 0.0);
+  t += dt;
+  NeedleEstimate e = est.update(markers_at(model, B), t);
+  CHECK(e.outlier);
+  CHECK(e.state == NeedleTrackState::kLost);
+  // Back to A, then two partial frames (the tail hidden)...
+  for (int k = 0; k < 2; ++k) {
+    t += dt;
+    REQUIRE(est.update(markers_at(model, A), t).state == NeedleTrackState::kTracked);
+  }
+  for (int k = 0; k < 2; ++k) {
+    t += dt;
+    REQUIRE(est.update(markers_at(model, A, {true, true, false}), t).state ==
+            NeedleTrackState::kPartial);
+  }
+  // ... after which the whole fit is believed at once: the needle moved while partly hidden.
+  t += dt;
+  e = est.update(markers_at(model, B), t);
+  CHECK_FALSE(e.outlier);
+  REQUIRE(e.state == NeedleTrackState::kTracked);
+  CHECK((e.X_EN.translation() - B.translation()).norm() < 1e-9);
+}
+
+}  // namespace needlepick

@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <functional>
+#include <opencv2/imgproc.hpp>
 
 #include "synthetic_scene.h"
 #include "vision/perception.h"
@@ -75,9 +77,12 @@ struct Fixture {
 
   explicit Fixture(const VisionConfig& config = {}) : perception(test::load_test_rig(), config) {}
 
-  PerceptionOutput step(const Pose& X_EN, const test::SceneOptions& options = {}) {
+  /// `cover`: paints over part of the right image after rendering (a one-eye occluder).
+  PerceptionOutput step(const Pose& X_EN, const test::SceneOptions& options = {},
+                        const std::function<void(cv::Mat&)>& cover = {}) {
     cv::Mat left, right;
     test::render_scene(rig, model, X_EN, options, left, right);
+    if (cover) cover(right);
     const Timestamp stamp = kFramePeriod * static_cast<std::int64_t>(seq);
     auto out = perception.step(test::make_frame(left, right, seq++, stamp), stamp);
     REQUIRE(out.is_ok());
@@ -265,6 +270,106 @@ TEST_CASE("frames that do not match the calibration are refused without throwing
   const auto out = f.perception.step(test::make_frame(small, small, 0, Timestamp{0}), Timestamp{0});
   REQUIRE_FALSE(out.is_ok());
   CHECK(out.status().code() == StatusCode::kInvalidArgument);
+}
+
+TEST_CASE("a band partly hidden in one eye is not triangulated and the pose holds",
+          "[vision][perception]") {
+  Fixture f;
+  const Pose X_EN = test::needle_pose(Vector3(0.002, -0.001, 0.085), 0.2, -0.15, 0.7);
+  // A fresh noise seed per frame: identical frames are refused as a frozen camera.
+  test::SceneOptions options;
+  for (int k = 0; k < 4; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 1);
+    const PerceptionOutput out = f.step(X_EN, options);
+    REQUIRE(out.needle.state == NeedleTrackState::kTracked);
+  }
+  // The instrument's edge covers the outer half of the middle band in the right eye only: its
+  // centroid there moves along the band by a quarter of the band, which triangulated would put
+  // the middle marker millimetres off in depth.
+  const double s0 = f.model.config().marker_arc_fractions[1];
+  const double half = 0.5 * f.model.config().marker_band_length_m / f.model.config().arc_length_m;
+  const cv::Point2d end = f.rig.project(Eye::kRight, needle_point(X_EN, f.model, s0 + half));
+  const cv::Point2d mid = f.rig.project(Eye::kRight, needle_point(X_EN, f.model, s0));
+  const double radius = cv::norm(end - mid) + 2.0;
+  const auto cover = [&](cv::Mat& right) {
+    cv::circle(right, cv::Point(end + (end - mid) * (radius / cv::norm(end - mid) - 1.0)),
+               static_cast<int>(std::lround(radius)), cv::Scalar(100, 104, 108), cv::FILLED,
+               cv::LINE_AA);
+  };
+  for (int k = 0; k < 3; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 10);
+    const PerceptionOutput out = f.step(X_EN, options, cover);
+    const auto& middle = out.observation.markers[1];
+    INFO("frame " << k << ": right length " << middle.right.length_px << " px, left "
+                  << middle.left.length_px << " px");
+    REQUIRE(middle.left.found);
+    REQUIRE(middle.right.found);
+    CHECK(middle.right.truncated);
+    CHECK_FALSE(middle.stereo);
+    CHECK_FALSE(out.markers_E[1].valid);
+    REQUIRE(out.needle.state != NeedleTrackState::kLost);
+    for (MarkerId id : kAllMarkers) {
+      const Vector3 truth = X_EN * f.model.marker_N(id);
+      CHECK((out.needle.X_EN * f.model.marker_N(id) - truth).norm() < 0.0008);
+    }
+  }
+}
+
+TEST_CASE("two hidden markers: the lone band, its direction and the wire carry the pose",
+          "[vision][perception]") {
+  Fixture f;
+  Pose X_EN = test::needle_pose(Vector3(-0.002, 0.002, 0.085), 0.25, 0.1, 2.0);
+  test::SceneOptions clear;
+  for (int k = 0; k < 4; ++k) {
+    clear.seed = static_cast<std::uint32_t>(k + 1);
+    REQUIRE(f.step(X_EN, clear).needle.state == NeedleTrackState::kTracked);
+  }
+  test::SceneOptions hidden;
+  hidden.occluded = {true, true, false};
+  // 0.6 s with only the tail in view, the needle drifting 2 mm sideways meanwhile.
+  for (int k = 0; k < 15; ++k) {
+    X_EN.translation() += Vector3(0.00013, 0.0, 0.0);
+    hidden.seed = static_cast<std::uint32_t>(k + 10);
+    const PerceptionOutput out = f.step(X_EN, hidden);
+    INFO("frame " << k);
+    CHECK_FALSE(out.markers_E[0].valid);
+    CHECK_FALSE(out.markers_E[1].valid);
+    REQUIRE(out.needle.state == NeedleTrackState::kPartial);
+    for (MarkerId id : kAllMarkers) {
+      INFO("marker " << marker_name(id));
+      const Vector3 truth = X_EN * f.model.marker_N(id);
+      CHECK((out.needle.X_EN * f.model.marker_N(id) - truth).norm() < 0.002);
+    }
+  }
+}
+
+TEST_CASE("a lone marker is named by its recent position after the tracks were lost",
+          "[vision][perception]") {
+  Fixture f;
+  const Pose X_EN = test::needle_pose(Vector3(0.001, 0.001, 0.09), -0.2, 0.1, 0.4);
+  test::SceneOptions options;
+  for (int k = 0; k < 4; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 1);
+    REQUIRE(f.step(X_EN, options).needle.state == NeedleTrackState::kTracked);
+  }
+  // The needle vanishes long enough for every track to die...
+  options.needle = false;
+  for (int k = 0; k < 4; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 10);
+    CHECK(f.step(X_EN, options).observation.stereo_count == 0);
+  }
+  // ... and comes back with tip and middle under the instrument: the whole-image search names
+  // the tail from where it was a moment ago (a fresh tracker would not, see above).
+  options.needle = true;
+  options.occluded = {true, true, false};
+  options.seed = 20;
+  const PerceptionOutput out = f.step(X_EN, options);
+  CHECK(out.observation.mode == TrackerMode::kFullSearch);
+  REQUIRE(out.observation.markers[2].stereo);
+  CHECK_FALSE(out.observation.markers[0].stereo);
+  CHECK_FALSE(out.observation.markers[1].stereo);
+  // One marker's depth rests on its own disparity alone: ~0.6–0.9 mm at 90 mm.
+  check_identities(f.rig, f.model, X_EN, out, 1.0, 0.0015);
 }
 
 }  // namespace needlepick
