@@ -55,15 +55,17 @@ struct WireTerm {
   Eigen::Vector2d normal = Eigen::Vector2d::UnitY();  // unit, across the arc (undistorted)
 };
 
-/// Bilinear grey level (0.114 B + 0.587 G + 0.299 R) of an 8-bit BGR image; -1 outside.
-double grey_at(const cv::Mat& bgr, double x, double y) {
+/// Bilinear "whiteness" min(B, G, R) of an 8-bit BGR image; -1 outside. The wire is bright and
+/// colourless: against pink tissue its smallest channel stands out far more than its grey
+/// level does (tissue is bright in red), and against grey surfaces the two are the same.
+double whiteness_at(const cv::Mat& bgr, double x, double y) {
   const int x0 = static_cast<int>(std::floor(x));
   const int y0 = static_cast<int>(std::floor(y));
   if (x0 < 0 || y0 < 0 || x0 + 1 >= bgr.cols || y0 + 1 >= bgr.rows) return -1.0;
   const double fx = x - x0, fy = y - y0;
   auto g = [&](int xx, int yy) {
     const cv::Vec3b& p = bgr.at<cv::Vec3b>(yy, xx);
-    return 0.114 * p[0] + 0.587 * p[1] + 0.299 * p[2];
+    return static_cast<double>(std::min({p[0], p[1], p[2]}));
   };
   return (1 - fy) * ((1 - fx) * g(x0, y0) + fx * g(x0 + 1, y0)) +
          fy * ((1 - fx) * g(x0, y0 + 1) + fx * g(x0 + 1, y0 + 1));
@@ -213,9 +215,9 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
       std::vector<double> response(static_cast<std::size_t>(2 * range + 1), -1.0);
       for (int o = -range; o <= range; ++o) {
         const cv::Point2d at = c + o * n;
-        const double centre = grey_at(*image, at.x, at.y);
-        const double before = grey_at(*image, at.x - side_px * n.x, at.y - side_px * n.y);
-        const double after = grey_at(*image, at.x + side_px * n.x, at.y + side_px * n.y);
+        const double centre = whiteness_at(*image, at.x, at.y);
+        const double before = whiteness_at(*image, at.x - side_px * n.x, at.y - side_px * n.y);
+        const double after = whiteness_at(*image, at.x + side_px * n.x, at.y + side_px * n.y);
         if (centre < 0.0 || before < 0.0 || after < 0.0) continue;
         // A bright bar: brighter than both sides (a step edge is brighter than one side only).
         const double contrast = std::min(centre - before, centre - after);

@@ -49,7 +49,8 @@ struct ImagePoseFitConfig {
   /// The bare wire between the bands, when the images are given: this many points along the
   /// arc (those within `wire_band_clearance` arc fractions of a band are skipped) are looked for
   /// across the projected arc, within ±wire_search_px of where the prior puts them, as a bright
-  /// bar at least `wire_min_contrast` grey levels above the image on both sides. Each found
+  /// colourless bar whose min(B, G, R) is at least `wire_min_contrast` levels above the image's
+  /// on both sides. Each found
   /// point constrains the pose across the arc (std `wire_std_px`). 0 samples disables.
   /// Defaults 24, 0.03, 8 px, 30, 0.5 px.
   int wire_samples = 24;
