@@ -3,6 +3,8 @@
 // a figure for docs/tracking.md, not a verdict.
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -162,6 +164,41 @@ TEST_CASE("the sequence is reproducible from its seed", "[app][bench]") {
   CHECK(a["ours"]["marker_error_mm"] == b["ours"]["marker_error_mm"]);
   CHECK(a["ours"]["detected_fraction"] == b["ours"]["detected_fraction"]);
   CHECK(a["peers"].empty());
+}
+
+TEST_CASE("--frames-out writes one line per scored frame that agrees with the report",
+          "[app][bench]") {
+  BenchTrackingOptions o = short_run(40, 2);
+  o.peers = {};
+  const std::filesystem::path file =
+      std::filesystem::temp_directory_path() / "needlepick_bench_frames_test.jsonl";
+  o.frames_out = file;
+  const nlohmann::json r = run_tracking_benchmark(o);
+  std::ifstream in(file);
+  std::string line;
+  std::size_t lines = 0, lost = 0, hidden = 0;
+  while (std::getline(in, line)) {
+    const nlohmann::json f = nlohmann::json::parse(line);
+    ++lines;
+    CHECK(f["frame"].get<int>() == static_cast<int>(lines));
+    REQUIRE(f["markers"].size() == 3);
+    lost += f["needle"] == "lost" ? 1 : 0;
+    for (const nlohmann::json& m : f["markers"]) {
+      hidden += m["hidden"].get<bool>() ? 1 : 0;
+      if (!m["measured_mm"].is_null()) CHECK(m["measured_mm"].get<double>() >= 0.0);
+      CHECK(m["visibility"].size() == 2);
+    }
+  }
+  std::filesystem::remove(file);
+  CHECK(lines == r["evaluated_frames"].get<std::size_t>());
+  CHECK(lost == r["ours"]["needle_states"]["lost"].get<std::size_t>());
+  std::size_t hidden_report = 0;
+  for (const auto& [name, n] : r["occlusion"]["hidden_marker_frames"].items()) {
+    hidden_report += n.get<std::size_t>();
+  }
+  CHECK(hidden == hidden_report);
+  o.frames_out = "/nonexistent-dir/frames.jsonl";
+  CHECK_THROWS_WITH(run_tracking_benchmark(o), Catch::Contains("frames-out"));
 }
 
 TEST_CASE("bad benchmark options are rejected naming the field", "[app][bench]") {
