@@ -590,9 +590,16 @@ nlohmann::json frame_record(const FrameTruth& ft, const RenderTruth& truth,
   }
   const double c =
       std::clamp(out.needle.X_EN.linear().col(2).dot(ft.X_EN.linear().col(2)), -1.0, 1.0);
+  // How obliquely the camera sees the needle: the angle between its plane's normal and the line
+  // of sight to its origin (0: face-on, where a tilt shows only as depth).
+  const Vector3 n_E = ft.X_EN.linear().col(2);
+  const Vector3 sight_E = ft.X_EN.translation().normalized();
+  const double view_deg = std::acos(std::min(1.0, std::abs(n_E.dot(sight_E)))) * 180.0 / kPi;
   return {{"frame", ft.index},
           {"needle", needle_track_state_name(out.needle.state)},
           {"markers_used", out.needle.markers_used},
+          {"wire_points", out.needle.wire_points_used},
+          {"view_deg", view_deg},
           {"search", static_cast<int>(out.observation.mode)},
           {"outlier", out.needle.outlier},
           {"normal_error_deg", std::acos(c) * 180.0 / kPi},

@@ -68,6 +68,8 @@ NeedleEstimator::NeedleEstimator(const NeedleModel& model, const NeedleEstimator
   require(config.measurement_std_floor_m > 0.0, "measurement_std_floor_m must be > 0");
   require(config.partial_max_age_s >= 0.0, "partial_max_age_s must be >= 0");
   require(config.single_marker_max_age_s >= 0.0, "single_marker_max_age_s must be >= 0");
+  require(config.position_walk_m_per_sqrt_s > 0.0, "position_walk_m_per_sqrt_s must be > 0");
+  require(config.rotation_walk_rad_per_sqrt_s > 0.0, "rotation_walk_rad_per_sqrt_s must be > 0");
   require(config.position_alpha > 0.0 && config.position_alpha <= 1.0,
           "position_alpha must be in (0, 1]");
   require(config.rotation_alpha > 0.0 && config.rotation_alpha <= 1.0,
@@ -89,12 +91,14 @@ NeedleEstimator::NeedleEstimator(const NeedleModel& model, const StereoRig& rig,
 }
 
 Matrix6 NeedleEstimator::prior_covariance(double age_s) const {
-  // 1 mm/s and 0.5 rad/s random walks since the last measurement, on top of its covariance.
+  // Random walks since the last measurement, on top of its covariance.
   const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
   const double age = std::max(age_s, 1e-3);
+  const double walk_p = config_.position_walk_m_per_sqrt_s;
+  const double walk_w = config_.rotation_walk_rad_per_sqrt_s;
   Matrix6 prior = covariance_;
-  prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (1e-6 * age + floor2);
-  prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (0.25 * age + 1e-4);
+  prior.topLeftCorner<3, 3>() += Eigen::Matrix3d::Identity() * (walk_p * walk_p * age + floor2);
+  prior.bottomRightCorner<3, 3>() += Eigen::Matrix3d::Identity() * (walk_w * walk_w * age + 1e-4);
   return prior;
 }
 
@@ -238,6 +242,7 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
       const double depth_m = std::max(X_pred.translation().z(), 1e-3);
       residual = fit.rms_across_px * depth_m / image_fit_->focal_length_px();
       est.markers_used = 0;
+      est.wire_points_used = fit.wire_points;
       for (const auto& eyes : fit.used) est.markers_used += (eyes[0] || eyes[1]) ? 1 : 0;
     }
     est.state = NeedleTrackState::kPartial;

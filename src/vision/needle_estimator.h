@@ -40,6 +40,16 @@ struct NeedleEstimatorConfig {
   /// onto that marker, keeping the predicted rotation, but only this long after the last frame
   /// with two or more markers. 0 disables. Unit: s. Default 0.5.
   double single_marker_max_age_s = 0.5;
+  /// How far the needle may drift from the filter's prediction per square root of time while
+  /// it is not fully seen: the random walks that widen the prior of partial frames (a marker
+  /// seen in one eye, the rotation about a visible chord). The rotation walk is what lets the
+  /// image data turn the estimate; it is kept low because, seen nearly face-on, the needle's
+  /// rotation about the chord between two visible bands shows only as depth, and a loose prior
+  /// lets the pose wander on image noise while the assistant holds the needle still (0.5
+  /// rad/√s gave 93.8 % fully tracked frames on bench seeds 21–40, 0.1 gives 96.6 %; see
+  /// docs/tracking.md). Units: m/√s and rad/√s. Defaults 0.001 and 0.1.
+  double position_walk_m_per_sqrt_s = 0.001;
+  double rotation_walk_rad_per_sqrt_s = 0.1;
   /// Alpha-beta gains of the pose filter, in (0, 1]; alpha 1 and beta 0 disable smoothing.
   /// Defaults: position 0.7/0.3, rotation 0.6/0.2.
   double position_alpha = 0.7;
@@ -91,6 +101,8 @@ struct NeedleEstimate {
   /// RMS distance between the fitted model markers and the measured ones. Unit: m.
   double fit_residual_m = 0.0;
   std::size_t markers_used = 0;
+  /// Points of the bare wire the image fit used (partial frames with images only).
+  std::size_t wire_points_used = 0;
   /// The measurement disagreed with the prediction and was not used.
   bool outlier = false;
   /// Linear (m/s, in E) and angular (rad/s, in E) velocity estimated by the filter.

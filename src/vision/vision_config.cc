@@ -117,6 +117,10 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   c.partial_max_age_s = r.number("partial_max_age_s", c.partial_max_age_s, 0.0, 60.0);
   c.single_marker_max_age_s =
       r.number("single_marker_max_age_s", c.single_marker_max_age_s, 0.0, 60.0);
+  c.position_walk_m_per_sqrt_s =
+      r.number("position_walk_m_per_sqrt_s", c.position_walk_m_per_sqrt_s, 1e-6, 1.0);
+  c.rotation_walk_rad_per_sqrt_s =
+      r.number("rotation_walk_rad_per_sqrt_s", c.rotation_walk_rad_per_sqrt_s, 1e-4, 10.0);
   c.position_alpha = r.number("position_alpha", c.position_alpha, 1e-3, 1.0);
   c.position_beta = r.number("position_beta", c.position_beta, 0.0, 0.999);
   c.rotation_alpha = r.number("rotation_alpha", c.rotation_alpha, 1e-3, 1.0);
@@ -233,6 +237,8 @@ nlohmann::json to_json(const VisionConfig& c) {
                     {"measurement_std_floor_m", e.measurement_std_floor_m},
                     {"partial_max_age_s", e.partial_max_age_s},
                     {"single_marker_max_age_s", e.single_marker_max_age_s},
+                    {"position_walk_m_per_sqrt_s", e.position_walk_m_per_sqrt_s},
+                    {"rotation_walk_rad_per_sqrt_s", e.rotation_walk_rad_per_sqrt_s},
                     {"position_alpha", e.position_alpha},
                     {"position_beta", e.position_beta},
                     {"rotation_alpha", e.rotation_alpha},

@@ -166,8 +166,9 @@ TEST_CASE("the sequence is reproducible from its seed", "[app][bench]") {
   CHECK(a["peers"].empty());
 }
 
-TEST_CASE("--frames-out writes one line per scored frame that agrees with the report",
-          "[app][bench]") {
+TEST_CASE(
+    "bench tracking --frames-out writes one line per scored frame that agrees with the report",
+    "[app][bench]") {
   BenchTrackingOptions o = short_run(40, 2);
   o.peers = {};
   const std::filesystem::path file =
@@ -182,6 +183,9 @@ TEST_CASE("--frames-out writes one line per scored frame that agrees with the re
     ++lines;
     CHECK(f["frame"].get<int>() == static_cast<int>(lines));
     REQUIRE(f["markers"].size() == 3);
+    CHECK(f["view_deg"].get<double>() >= 0.0);
+    CHECK(f["view_deg"].get<double>() <= 90.0);
+    CHECK(f["wire_points"].get<std::size_t>() <= 48);
     lost += f["needle"] == "lost" ? 1 : 0;
     for (const nlohmann::json& m : f["markers"]) {
       hidden += m["hidden"].get<bool>() ? 1 : 0;

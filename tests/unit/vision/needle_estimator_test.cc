@@ -2,6 +2,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <vector>
 
 #include "synthetic_scene.h"
 #include "vision/needle_estimator.h"
@@ -237,6 +238,52 @@ TEST_CASE("estimator: a whole fit after partial frames outranks the prediction",
   CHECK_FALSE(e.outlier);
   REQUIRE(e.state == NeedleTrackState::kTracked);
   CHECK((e.X_EN.translation() - B.translation()).norm() < 1e-9);
+}
+
+TEST_CASE("estimator: the rotation walk sets how fast an unseen rotation's prior widens",
+          "[vision][needle_estimator]") {
+  // Two markers say nothing about the rotation about their chord: its variance grows by the
+  // configured random walk each frame, and a static needle's estimate stays where it was.
+  const NeedleModel model;
+  std::mt19937 rng(11);
+  const Pose X_EN = random_pose(rng);
+  const Vector3 chord_N =
+      (model.marker_N(MarkerId::kTail) - model.marker_N(MarkerId::kTip)).normalized();
+  auto chord_variance = [&](const NeedleEstimate& e) {
+    return chord_N.dot(e.covariance.bottomRightCorner<3, 3>() * chord_N);
+  };
+  auto run = [&](double walk_rad_per_sqrt_s, std::vector<double>& variances) {
+    NeedleEstimatorConfig c;
+    c.rotation_walk_rad_per_sqrt_s = walk_rad_per_sqrt_s;
+    NeedleEstimator estimator(model, c);
+    Timestamp t{0};
+    NeedleEstimate e = estimator.update(markers_at(model, X_EN), t);
+    REQUIRE(e.state == NeedleTrackState::kTracked);
+    variances = {chord_variance(e)};
+    for (int i = 0; i < 10; ++i) {
+      t += from_seconds(0.04);
+      e = estimator.update(markers_at(model, X_EN, {true, false, true}), t);
+      REQUIRE(e.state == NeedleTrackState::kPartial);
+      variances.push_back(chord_variance(e));
+      CHECK(rotation_angle_between(e.X_EN.linear(), X_EN.linear()) < 1e-6);
+    }
+  };
+  std::vector<double> slow, fast;
+  run(0.1, slow);
+  run(0.5, fast);
+  for (std::size_t i = 1; i < slow.size(); ++i) {
+    CHECK(slow[i] > slow[i - 1]);
+    CHECK(fast[i] > fast[i - 1]);
+  }
+  // Per frame 0.1²·0.04 + 1e-4 against 0.5²·0.04 + 1e-4 (the per-measurement floor): the
+  // faster walk widens the prior several times more.
+  const double slow_growth = slow.back() - slow.front();
+  const double fast_growth = fast.back() - fast.front();
+  CHECK(slow_growth > 0.5 * 10 * (0.01 * 0.04 + 1e-4));
+  CHECK(fast_growth > 5.0 * slow_growth);
+  NeedleEstimatorConfig bad;
+  bad.rotation_walk_rad_per_sqrt_s = 0.0;
+  CHECK_THROWS_WITH(NeedleEstimator(model, bad), Catch::Contains("rotation_walk_rad_per_sqrt_s"));
 }
 
 }  // namespace needlepick

@@ -44,6 +44,12 @@ TEST_CASE("bad vision config fields are rejected by name", "[vision][config]") {
     doc = to_json(VisionConfig{});
     doc["tracker"]["initialisation"] = "magic";
     CHECK(error_field(doc) == "/tracker/initialisation");
+    doc = to_json(VisionConfig{});
+    doc["estimator"]["rotation_walk_rad_per_sqrt_s"] = 0.0;
+    CHECK(error_field(doc) == "/estimator/rotation_walk_rad_per_sqrt_s");
+    doc = to_json(VisionConfig{});
+    doc["estimator"]["position_walk_m_per_sqrt_s"] = "fast";
+    CHECK(error_field(doc) == "/estimator/position_walk_m_per_sqrt_s");
   }
   SECTION("symmetric markers") {
     doc["needle"]["marker_arc_fractions"] = {0.15, 0.5, 0.85};
