@@ -16,6 +16,9 @@ void require(bool ok, const char* field, const char* problem) {
 // Morphology on a view of a larger buffer must not read the stale pixels around the view; with
 // the default border value the window edge neither erodes nor dilates the mask, so a blob cut by
 // the window still touches its edge and is re-measured.
+// Rounds of growing a window around blobs its edge cuts, and the least margin per round.
+constexpr int kMaxGrowRounds = 3;
+constexpr int kMinGrowMarginPx = 8;
 constexpr int kIsolatedBorder = cv::BORDER_CONSTANT | cv::BORDER_ISOLATED;
 
 }  // namespace
@@ -90,22 +93,36 @@ void MarkerDetector::detect_in_windows(const cv::Mat& bgr, const std::vector<cv:
     scratch_.clear();
     clipped_.clear();
     if (detect_roi(bgr, roi, scratch_, &clipped_)) {
-      // Re-measure in a window that contains every clipped blob with room to spare.
+      // Re-measure in a window that contains every clipped blob with room to spare; a thin
+      // sliver of a band at the edge gives a small margin, so grow until nothing is cut (a
+      // band measured cut would be a second, shorter copy of the one its own window sees).
       cv::Rect grown = roi;
-      for (const cv::Rect& b : clipped_) {
-        const int margin = std::max(b.width, b.height);
-        grown |= cv::Rect(b.x - margin, b.y - margin, b.width + 2 * margin, b.height + 2 * margin);
+      for (int round = 0; round < kMaxGrowRounds && !clipped_.empty(); ++round) {
+        for (const cv::Rect& b : clipped_) {
+          const int margin = std::max({b.width, b.height, kMinGrowMarginPx});
+          grown |=
+              cv::Rect(b.x - margin, b.y - margin, b.width + 2 * margin, b.height + 2 * margin);
+        }
+        grown &= image;
+        scratch_.clear();
+        clipped_.clear();
+        const bool last = round + 1 == kMaxGrowRounds;
+        detect_roi(bgr, grown, scratch_, last ? nullptr : &clipped_);
       }
-      grown &= image;
-      scratch_.clear();
-      detect_roi(bgr, grown, scratch_, nullptr);
     }
+    const auto earlier = static_cast<std::ptrdiff_t>(out.size());
     for (const MarkerBlob& blob : scratch_) {
-      const bool duplicate = std::any_of(out.begin(), out.end(), [&](const MarkerBlob& o) {
-        const cv::Point2d d = o.centroid_px - blob.centroid_px;
-        return d.dot(d) < 1.0;
+      // Overlapping windows see the same band twice: a blob whose box overlaps one from
+      // another window is that band (two bands never overlap in the image), and the larger
+      // measurement is kept. Pieces within one window are separate components and all stay.
+      const auto same = std::find_if(out.begin(), out.begin() + earlier, [&](const MarkerBlob& o) {
+        return (o.bbox & blob.bbox).area() > 0;
       });
-      if (!duplicate) out.push_back(blob);
+      if (same == out.begin() + earlier) {
+        out.push_back(blob);
+      } else if (blob.area_px > same->area_px) {
+        *same = blob;
+      }
     }
   }
 }

@@ -115,6 +115,16 @@ TEST_CASE("window search agrees with full search, also when a window cuts a blob
   detector.detect_in_windows(image, {cv::Rect(270, 195, 33, 40)}, windowed);
   REQUIRE(windowed.size() == 1);
   CHECK(cv::norm(windowed[0].centroid_px - full[0].centroid_px) < 1e-9);
+  // A window that holds only a sliver of the band (a lost marker's wide re-acquisition
+  // window brushing its neighbour) still measures the whole band, and next to the window that
+  // holds the whole band it is reported once: never a second, shorter copy.
+  const cv::Rect sliver(int(full[0].bbox.br().x) - 4, 190, 40, 60);
+  detector.detect_in_windows(image, {sliver}, windowed);
+  REQUIRE(windowed.size() == 1);
+  CHECK(cv::norm(windowed[0].centroid_px - full[0].centroid_px) < 1e-9);
+  detector.detect_in_windows(image, {sliver, cv::Rect(280, 200, 40, 40)}, windowed);
+  REQUIRE(windowed.size() == 1);
+  CHECK(cv::norm(windowed[0].centroid_px - full[0].centroid_px) < 1e-9);
   // Two overlapping windows report the blob once; a window elsewhere reports nothing.
   detector.detect_in_windows(image, {cv::Rect(280, 200, 40, 40), cv::Rect(285, 205, 40, 40)},
                              windowed);
