@@ -171,9 +171,12 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
   } else {
     bool all_alive = true;
     bool any_stereo_alive = false;
+    bool any_alive = false;
     for (std::size_t m = 0; m < kMarkerCount; ++m) {
-      all_alive = all_alive && tracks_[kLeft][m].alive && tracks_[kRight][m].alive;
-      any_stereo_alive = any_stereo_alive || (tracks_[kLeft][m].alive && tracks_[kRight][m].alive);
+      const bool l = tracks_[kLeft][m].alive, r = tracks_[kRight][m].alive;
+      all_alive = all_alive && l && r;
+      any_stereo_alive = any_stereo_alive || (l && r);
+      any_alive = any_alive || l || r;
     }
     frames_with_lost_ = all_alive ? 0 : frames_with_lost_ + 1;
     const bool periodic_full =
@@ -195,6 +198,13 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     }
     if (!use_whole && track_in_windows(left, right, false, out)) {
       out.mode = TrackerMode::kTracking;
+    } else if (any_alive && have_triple_ && search_whole_images(left, right, whole) == 0 &&
+               track_in_windows(left, right, false, out, /*one_eye_only=*/true)) {
+      // Every marker hidden in at least one eye (the instrument between the eyes' lines of
+      // sight), some still seen by one eye: the whole images name nothing, but those tracks
+      // keep their identities and give the needle estimator their rays. Whole images are
+      // searched every such frame, so the first stereo pair to reappear takes over.
+      out.mode = TrackerMode::kWindowSearch;
     } else {
       // The windows' detections replaced the whole-image ones in blobs_: search again.
       if (!searched || !use_whole) search_whole_images(left, right, whole);
@@ -342,7 +352,13 @@ void MarkerTracker::associate_in_windows(int eye, std::array<int, kMarkerCount>&
 }
 
 bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
-                                     StereoObservation& out) {
+                                     StereoObservation& out, bool one_eye_only) {
+  if (one_eye_only) {
+    // Without a stereo marker there is no rigid prediction: only live tracks are followed.
+    for (auto& eye_tracks : tracks_) {
+      for (Track& t : eye_tracks) t.reacquire = cv::Rect();
+    }
+  }
   Assignment assignment;
   for (int eye = 0; eye < 2; ++eye) {
     const auto e = static_cast<std::size_t>(eye);
@@ -389,7 +405,7 @@ bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, 
     assignment.right[worst_m] = -1;
     consistent = build_observation(assignment, true, out);
   }
-  if (!manual && consistent && out.stereo_count == 0) {
+  if (!manual && !one_eye_only && consistent && out.stereo_count == 0) {
     // Nothing paired, one marker seen by the left eye only and another by the right eye only:
     // the younger of the two one-eye tracks has usually taken the blob the other marker's
     // second eye should have (a hidden marker re-acquired on its visible neighbour). Without it,
@@ -429,7 +445,12 @@ bool MarkerTracker::track_in_windows(const cv::Mat& left, const cv::Mat& right, 
       }
     }
   }
-  if (!consistent || (!manual && out.stereo_count == 0)) {
+  std::size_t one_eye_found = 0;
+  for (std::size_t m = 0; m < kMarkerCount; ++m) {
+    one_eye_found += (assignment.left[m] >= 0) != (assignment.right[m] >= 0) ? 1 : 0;
+  }
+  const bool enough = out.stereo_count > 0 || (one_eye_only && one_eye_found >= 1);
+  if (!consistent || (!manual && !enough)) {
     if (!manual) return false;
     // Manual mode never searches whole images; an inconsistent frame is simply not used.
     out.markers = {};

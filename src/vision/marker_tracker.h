@@ -14,6 +14,10 @@
 // 5–10x a windowed frame at 1080p). Whole images are searched when nothing is tracked, when no
 // prediction exists, when the windowed result is geometrically inconsistent, and every
 // `full_search_every_frames` frames while a marker stays lost (in case the prediction is off).
+// With every marker hidden in at least one eye (the instrument between the eyes' lines of
+// sight), no pair can be triangulated and the whole images name nothing: the markers still seen
+// by one eye are then followed in their own windows, keeping their identities, so the needle
+// estimator keeps their rays; the whole images are searched every such frame.
 //
 // A band partly hidden by the instrument in one eye has its centroid moved along the band by
 // half the hidden length; at this baseline one pixel of disparity is ~2.3 mm of depth at 80 mm,
@@ -146,8 +150,10 @@ class MarkerTracker {
     std::array<double, kMarkerCount> innovation_right{};
   };
 
+  /// `one_eye_only`: no stereo pair is tracked; succeed with two or more markers seen by one
+  /// eye each (their live tracks only, no re-acquisition).
   bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
-                        StereoObservation& out);
+                        StereoObservation& out, bool one_eye_only = false);
   /// Detects in whole images and names markers by geometry (and identity memory); returns how
   /// many were named in both eyes. Touches no track.
   std::size_t search_whole_images(const cv::Mat& left, const cv::Mat& right, Assignment& best);

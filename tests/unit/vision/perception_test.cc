@@ -372,4 +372,53 @@ TEST_CASE("a lone marker is named by its recent position after the tracks were l
   check_identities(f.rig, f.model, X_EN, out, 1.0, 0.0015);
 }
 
+TEST_CASE("markers hidden in one eye only keep their identities and the pose",
+          "[vision][perception]") {
+  // The instrument between the two eyes' lines of sight: the right eye sees none of the bands,
+  // the left eye sees all three. No pair can be triangulated and the whole images name
+  // nothing, but the left eye's tracks carry on and their rays, with the prior, keep the pose.
+  Fixture f;
+  const Pose X_EN = test::needle_pose(Vector3(0.001, -0.001, 0.085), 0.2, 0.1, 0.9);
+  test::SceneOptions options;
+  for (int k = 0; k < 4; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 1);
+    REQUIRE(f.step(X_EN, options).needle.state == NeedleTrackState::kTracked);
+  }
+  std::vector<cv::Point> outline;
+  for (int i = 0; i <= 40; ++i) {
+    outline.push_back(f.rig.project(Eye::kRight, needle_point(X_EN, f.model, i / 40.0)));
+  }
+  const cv::Rect box = cv::boundingRect(outline);
+  const auto cover = [&](cv::Mat& right) {
+    cv::rectangle(right, cv::Rect(box.x - 15, box.y - 15, box.width + 30, box.height + 30),
+                  cv::Scalar(100, 104, 108), cv::FILLED);
+  };
+  for (int k = 0; k < 8; ++k) {
+    options.seed = static_cast<std::uint32_t>(k + 10);
+    const PerceptionOutput out = f.step(X_EN, options, cover);
+    INFO("frame " << k);
+    CHECK(out.observation.stereo_count == 0);
+    CHECK(out.observation.mode == TrackerMode::kWindowSearch);
+    for (std::size_t m = 0; m < kMarkerCount; ++m) {
+      INFO("marker " << m);
+      CHECK(out.observation.markers[m].left.found);
+      CHECK_FALSE(out.observation.markers[m].right.found);
+      // Each left-eye observation is the right marker, not a neighbour.
+      const cv::Point2d truth_px =
+          f.rig.project(Eye::kLeft, X_EN * f.model.marker_N(kAllMarkers[m]));
+      CHECK(cv::norm(out.observation.markers[m].left.p_px - truth_px) < 2.0);
+    }
+    REQUIRE(out.needle.state == NeedleTrackState::kPartial);
+    for (MarkerId id : kAllMarkers) {
+      const Vector3 truth = X_EN * f.model.marker_N(id);
+      CHECK((out.needle.X_EN * f.model.marker_N(id) - truth).norm() < 0.002);
+    }
+  }
+  // Uncovered, the stereo pairs are back at once.
+  options.seed = 30;
+  const PerceptionOutput back = f.step(X_EN, options);
+  CHECK(back.observation.stereo_count == kMarkerCount);
+  CHECK(back.needle.state == NeedleTrackState::kTracked);
+}
+
 }  // namespace needlepick
