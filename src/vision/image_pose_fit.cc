@@ -263,7 +263,8 @@ ImagePoseFitResult ImagePoseFit::fit(const StereoObservation& observation, const
     for (std::size_t k = 0; k < terms.size(); ++k) {
       if (!active[k]) continue;
       const EyeTerm& t = terms[k];
-      Eigen::Vector2d c_px, a_px, b_px;
+      Eigen::Vector2d c_px = Eigen::Vector2d::Zero(), a_px = Eigen::Vector2d::Zero(),
+                      b_px = Eigen::Vector2d::Zero();
       const bool ok = project(t.right, X * t.m_N, c_px) && project(t.right, X * t.band_a_N, a_px) &&
                       project(t.right, X * t.band_b_N, b_px);
       const Eigen::Vector2d d = ok ? Eigen::Vector2d(t.z_px - c_px) : Eigen::Vector2d(1e3, 1e3);

@@ -190,30 +190,46 @@ void MarkerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp st
     // replaces the windowed tracking only when it identifies more markers than are tracked:
     // a whole-image search cannot name a lone marker, the windows can.
     Assignment whole;
-    bool searched = false;
+    // `whole` and blobs_ hold this frame's whole-image search (the windows overwrite blobs_).
+    bool whole_current = false;
+    std::size_t named = 0;
+    const auto search_whole = [&] {
+      named = search_whole_images(left, right, whole);
+      whole_current = true;
+      return named;
+    };
+    const auto track_windows = [&](bool one_eye_only) {
+      whole_current = false;
+      return track_in_windows(left, right, false, out, one_eye_only);
+    };
     bool use_whole = !windowed;
-    if (windowed && periodic_full) {
-      searched = true;
-      use_whole = search_whole_images(left, right, whole) > stereo_alive;
-    }
-    if (!use_whole && track_in_windows(left, right, false, out)) {
+    if (windowed && periodic_full) use_whole = search_whole() > stereo_alive;
+    if (!use_whole && track_windows(false)) {
       out.mode = TrackerMode::kTracking;
-    } else if (any_alive && have_triple_ && search_whole_images(left, right, whole) == 0 &&
-               track_in_windows(left, right, false, out, /*one_eye_only=*/true)) {
+    } else if (any_alive && have_triple_ && stereo_seen_within(config_.identity_memory_s) &&
+               (whole_current ? named : search_whole()) == 0 && track_windows(true)) {
       // Every marker hidden in at least one eye (the instrument between the eyes' lines of
       // sight), some still seen by one eye: the whole images name nothing, but those tracks
-      // keep their identities and give the needle estimator their rays. Whole images are
-      // searched every such frame, so the first stereo pair to reappear takes over.
+      // keep their identities and give the needle estimator their rays. Only for as long as
+      // identities are remembered (a one-eye track has nothing to check it against). Whole
+      // images are searched every such frame, so a stereo pair the search can name (three
+      // markers, or one near where it was last triangulated) takes over at once.
       out.mode = TrackerMode::kWindowSearch;
     } else {
-      // The windows' detections replaced the whole-image ones in blobs_: search again.
-      if (!searched || !use_whole) search_whole_images(left, right, whole);
+      if (!whole_current) search_whole();
       build_observation(whole, false, out);
       update_tracks(whole, true);
       out.mode = TrackerMode::kFullSearch;
     }
   }
   drop_inconsistent_tracks(out);
+}
+
+bool MarkerTracker::stereo_seen_within(double seconds) const {
+  for (const IdentityMemory& mem : memory_) {
+    if (mem.valid && stamp_ >= mem.stamp && to_seconds(stamp_ - mem.stamp) <= seconds) return true;
+  }
+  return false;
 }
 
 void MarkerTracker::drop_inconsistent_tracks(const StereoObservation& out) {

@@ -150,8 +150,10 @@ class MarkerTracker {
     std::array<double, kMarkerCount> innovation_right{};
   };
 
-  /// `one_eye_only`: no stereo pair is tracked; succeed with two or more markers seen by one
-  /// eye each (their live tracks only, no re-acquisition).
+  /// Some marker was triangulated no longer than `seconds` ago.
+  bool stereo_seen_within(double seconds) const;
+  /// `one_eye_only`: no stereo pair is left; succeed with any marker seen by one eye (its live
+  /// track only, no re-acquisition).
   bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
                         StereoObservation& out, bool one_eye_only = false);
   /// Detects in whole images and names markers by geometry (and identity memory); returns how

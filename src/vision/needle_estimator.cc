@@ -65,6 +65,9 @@ NeedleEstimator::NeedleEstimator(const NeedleModel& model, const NeedleEstimator
     if (!ok) throw std::invalid_argument(std::string("needle estimator: ") + what);
   };
   require(config.max_fit_residual_m > 0.0, "max_fit_residual_m must be > 0");
+  require(config.doubtful_fit_residual_m > 0.0 &&
+              config.doubtful_fit_residual_m <= config.max_fit_residual_m,
+          "doubtful_fit_residual_m must be in (0, max_fit_residual_m]");
   require(config.measurement_std_floor_m > 0.0, "measurement_std_floor_m must be > 0");
   require(config.partial_max_age_s >= 0.0, "partial_max_age_s must be >= 0");
   require(config.single_marker_max_age_s >= 0.0, "single_marker_max_age_s must be >= 0");
@@ -212,21 +215,29 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
   const bool image_fit_possible =
       images && initialised_ && since_measurement <= config_.partial_max_age_s;
   bool whole = false;  // a three-marker fit is used
+  bool three_acceptable = false;
   if (count == 3) {
     residual = fit_three(p_E, X_meas, cov);
-    whole = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
+    three_acceptable = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
+    whole = three_acceptable;
     // A doubtful three-marker fit (one band partly hidden in a way the length test missed)
     // is left to the image fit, which weighs each eye's view of each band.
     if (whole && residual > config_.doubtful_fit_residual_m && image_fit_possible) whole = false;
+  }
+  // The image fit, where it applies; when it fails (a degenerate prior or observation), the
+  // frame falls back to the point fits below instead of being lost.
+  const bool try_image = !whole && image_fit_possible;
+  ImagePoseFitResult fit;
+  if (try_image) {
+    fit = image_fit_->fit(*observation, X_pred, prior_covariance(since_measurement), left_bgr,
+                          right_bgr);
   }
   if (whole) {
     have = true;
     est.state = NeedleTrackState::kTracked;
   } else if (count == 3 && !image_fit_possible) {
     est.state = NeedleTrackState::kTracked;  // a rejected fit and nothing to fall back on
-  } else if (image_fit_possible) {
-    const ImagePoseFitResult fit = image_fit_->fit(
-        *observation, X_pred, prior_covariance(since_measurement), left_bgr, right_bgr);
+  } else if (try_image && fit.ok) {
     // Four eye observations are two markers' worth, and one stereo marker with the wire on
     // both sides of it is as good; less only carries the pose for a while.
     constrained = fit.ok && (fit.observations >= 4 ||
@@ -246,6 +257,11 @@ NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp sta
       for (const auto& eyes : fit.used) est.markers_used += (eyes[0] || eyes[1]) ? 1 : 0;
     }
     est.state = NeedleTrackState::kPartial;
+  } else if (count == 3 && three_acceptable) {
+    // The image fit failed on a doubtful three-marker frame: the three-marker fit stands.
+    whole = true;
+    have = true;
+    est.state = NeedleTrackState::kTracked;
   } else if (count == 2 && initialised_ && since_measurement <= config_.partial_max_age_s) {
     have = fit_two(markers_E, X_pred, X_meas, residual) && residual <= config_.max_fit_residual_m &&
            X_meas.matrix().allFinite();

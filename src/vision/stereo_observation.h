@@ -23,8 +23,9 @@ struct MarkerObservation {
   double length_px = 0.0;
   /// Unit direction of the band in the image (MarkerBlob::axis; sign arbitrary).
   cv::Point2d axis{1.0, 0.0};
-  /// The band looked partly hidden in this eye (clearly shorter than in the other one) and
-  /// p_px was moved back along it to where the whole band's centroid is (see marker_tracker.h).
+  /// The band looked partly hidden in this eye (clearly shorter than in the other one and than
+  /// this eye saw it lately): p_px is the visible part's centroid, the pair is not triangulated,
+  /// and the image fit trusts it across the band only (see marker_tracker.h).
   bool truncated = false;
 };
 

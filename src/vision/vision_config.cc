@@ -112,6 +112,9 @@ NeedleEstimatorConfig parse_estimator(ConfigReader r) {
   c.max_fit_residual_m = r.number("max_fit_residual_m", c.max_fit_residual_m, 1e-6, 0.05);
   c.doubtful_fit_residual_m =
       r.number("doubtful_fit_residual_m", c.doubtful_fit_residual_m, 1e-6, 0.05);
+  if (c.doubtful_fit_residual_m > c.max_fit_residual_m) {
+    r.fail("doubtful_fit_residual_m", "must not exceed max_fit_residual_m");
+  }
   c.measurement_std_floor_m =
       r.number("measurement_std_floor_m", c.measurement_std_floor_m, 1e-7, 0.01);
   c.partial_max_age_s = r.number("partial_max_age_s", c.partial_max_age_s, 0.0, 60.0);

@@ -286,4 +286,26 @@ TEST_CASE("estimator: the rotation walk sets how fast an unseen rotation's prior
   CHECK_THROWS_WITH(NeedleEstimator(model, bad), Catch::Contains("rotation_walk_rad_per_sqrt_s"));
 }
 
+TEST_CASE("estimator: a failed image fit falls back to the triangulated markers",
+          "[vision][needle_estimator]") {
+  // An observation that gives the image fit nothing to fit (no band found in either eye) must
+  // not lose a frame whose markers were triangulated.
+  const NeedleModel model;
+  const StereoRig rig = test::load_test_rig();
+  NeedleEstimator estimator(model, rig);
+  std::mt19937 rng(5);
+  Pose X_EN = random_pose(rng);
+  Timestamp t{0};
+  const StereoObservation empty;
+  REQUIRE(estimator.update(markers_at(model, X_EN), t, &empty).state == NeedleTrackState::kTracked);
+  t += from_seconds(0.04);
+  X_EN.translation() += Vector3(0.0003, 0.0, 0.0);
+  const NeedleEstimate e =
+      estimator.update(markers_at(model, X_EN, {true, false, true}), t, &empty);
+  CHECK(e.state == NeedleTrackState::kPartial);
+  CHECK_FALSE(e.outlier);
+  CHECK((e.X_EN_measured * model.marker_N(MarkerId::kTip) - X_EN * model.marker_N(MarkerId::kTip))
+            .norm() < 1e-6);
+}
+
 }  // namespace needlepick

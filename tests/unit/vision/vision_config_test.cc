@@ -50,6 +50,9 @@ TEST_CASE("bad vision config fields are rejected by name", "[vision][config]") {
     doc = to_json(VisionConfig{});
     doc["estimator"]["position_walk_m_per_sqrt_s"] = "fast";
     CHECK(error_field(doc) == "/estimator/position_walk_m_per_sqrt_s");
+    doc = to_json(VisionConfig{});
+    doc["estimator"]["doubtful_fit_residual_m"] = 0.002;  // above max_fit_residual_m
+    CHECK(error_field(doc) == "/estimator/doubtful_fit_residual_m");
   }
   SECTION("symmetric markers") {
     doc["needle"]["marker_arc_fractions"] = {0.15, 0.5, 0.85};
