@@ -13,12 +13,13 @@ void require(bool ok, const char* field, const char* problem) {
   if (!ok) throw std::invalid_argument(std::string("marker detector: ") + field + ": " + problem);
 }
 
-// Morphology on a view of a larger buffer must not read the stale pixels around the view; with
-// the default border value the window edge neither erodes nor dilates the mask, so a blob cut by
-// the window still touches its edge and is re-measured.
 // Rounds of growing a window around blobs its edge cuts, and the least margin per round.
 constexpr int kMaxGrowRounds = 3;
 constexpr int kMinGrowMarginPx = 8;
+
+// Morphology on a view of a larger buffer must not read the stale pixels around the view; with
+// the default border value the window edge neither erodes nor dilates the mask, so a blob cut by
+// the window still touches its edge and is re-measured.
 constexpr int kIsolatedBorder = cv::BORDER_CONSTANT | cv::BORDER_ISOLATED;
 
 }  // namespace
