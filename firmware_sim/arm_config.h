@@ -26,8 +26,7 @@ using AxisVector = Eigen::Matrix<double, kArmAxisCount, 1>;
 
 /// dVRK names of the axes, as in sawIntuitiveResearchKit's PSM configuration.
 inline constexpr std::array<std::string_view, kArmAxisCount> kAxisNames{
-    "outer_yaw",       "outer_pitch", "outer_insertion", "outer_roll", "outer_wrist_pitch",
-    "outer_wrist_yaw", "jaw"};
+    "yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw", "jaw"};
 
 /// Dynamics, PID, sensing and motion limits of one axis. Units: rad, rad/s, N·m, kg·m² for the
 /// revolute axes; m, m/s, N, kg for the insertion.

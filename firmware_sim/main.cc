@@ -1,7 +1,8 @@
-// firmware_sim: the simulated dVRK behind a sawSocketStreamer emulation (DESIGN B4).
+// firmware_sim: the simulated dVRK system application with sawSocketStreamer components, as
+// upstream's (docs/dvrk.md).
 //
-//   firmware_sim --udp HOST:PORT [--config FILE] [--seed S]
-//                [--drop P] [--duplicate P] [--reorder P]
+//   firmware_sim --streamer-config FILE [--system-streamer-config FILE] [--config FILE] [--seed S]
+//                [--period S] [--drop P] [--duplicate P] [--reorder P]
 //                [--command-drop P] [--command-duplicate P] [--command-reorder P]
 //
 // Runs a 1 kHz loop on the steady clock until SIGTERM/SIGINT, then prints one JSON line with
@@ -31,23 +32,29 @@ namespace {
 using needlepick::Status;
 
 constexpr std::string_view kUsage =
-    "usage: firmware_sim --udp HOST:PORT [--config FILE] [--seed S]\n"
+    "usage: firmware_sim --streamer-config FILE [--system-streamer-config FILE]\n"
+    "                    [--config FILE] [--seed S] [--period S]\n"
     "                    [--drop P] [--duplicate P] [--reorder P]\n"
     "                    [--command-drop P] [--command-duplicate P] [--command-reorder P]\n"
     "\n"
-    "The simulated dVRK PSM behind a sawSocketStreamer emulation: listens for CRTK commands\n"
-    "(servo_jp, move_jp, jaw/servo_jp, hold, state_command) as JSON datagrams on HOST:PORT and\n"
-    "streams measured_js, setpoint_js, measured_cp, setpoint_cp, jaw/measured_js and\n"
-    "operating_state every 10 ms to the most recent sender. Runs until SIGTERM or SIGINT, then\n"
-    "prints one JSON line of datagram counts on stdout.\n"
+    "The simulated dVRK PSM1 behind sawSocketStreamer components that behave as upstream's: the\n"
+    "arm streamer sends each of its configured read commands every period, one JSON datagram\n"
+    "each, to the \"ip\"/\"port\" of FILE (the client binds that port) from an unbound socket,\n"
+    "forwards its write events (operating_state) when they fire, and executes the configured void\n"
+    "and write commands that arrive on that socket; state_command strings are ignored with a\n"
+    "warning, as a real arm does. The optional system streamer serves power_on, home and\n"
+    "power_off. Runs until SIGTERM or SIGINT, then prints one JSON line of counts on stdout.\n"
     "\n"
-    "  --udp HOST:PORT   address to listen on (PORT 0 picks a free port, logged on stderr)\n"
+    "  --streamer-config FILE         the arm streamer's configuration, upstream's format\n"
+    "                                 (e.g. config/dvrk/streamer-PSM1.json)\n"
+    "  --system-streamer-config FILE  the system streamer's (config/dvrk/streamer-system.json)\n"
     "  --config FILE     firmware_sim configuration (default: config/firmware_sim.json)\n"
     "  --seed S          seed of the simulation and of the fault injection (default 1)\n"
+    "  --period S        the streamers' period in seconds (default 0.01, as upstream's example)\n"
     "  --drop P          probability of dropping each sent datagram (default 0)\n"
     "  --duplicate P     probability of sending a datagram twice (default 0)\n"
-    "  --reorder P       probability of delaying a datagram by one stream period, so that it\n"
-    "                    arrives after newer ones (default 0)\n"
+    "  --reorder P       probability of delaying a datagram by one period, so that it arrives\n"
+    "                    after newer ones (default 0)\n"
     "  --command-drop P, --command-duplicate P, --command-reorder P\n"
     "                    the same for each received command datagram: ignore it, apply it\n"
     "                    twice, or apply it after the next command (default 0)\n";
@@ -69,6 +76,8 @@ extern "C" void on_signal(int) { g_stop.store(true); }
 
 struct Options {
   needlepick::UdpStreamerConfig streamer;
+  std::filesystem::path arm_file;
+  std::filesystem::path system_file;
   needlepick::SimRobotIoConfig sim;
   bool help = false;
 };
@@ -94,25 +103,10 @@ double parse_probability(std::string_view text, std::string_view flag) {
   return p;
 }
 
-void parse_host_port(std::string_view text, needlepick::UdpStreamerConfig& cfg) {
-  const std::size_t colon = text.rfind(':');
-  if (colon == std::string_view::npos || colon == 0) {
-    throw UsageError("--udp expects HOST:PORT, got '" + std::string(text) + "'");
-  }
-  std::string_view host = text.substr(0, colon);
-  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
-    host = host.substr(1, host.size() - 2);  // [::1]:48051
-  }
-  const int port = parse_number<int>(text.substr(colon + 1), "--udp port");
-  if (port < 0 || port > 65535) throw UsageError("--udp port must be within 0..65535");
-  cfg.host = std::string(host);
-  cfg.port = port;
-}
-
 Options parse_options(const std::vector<std::string_view>& args) {
   Options o;
   o.sim.config_file = needlepick::default_firmware_sim_config_path();
-  bool have_udp = false;
+  bool have_arm = false;
   for (std::size_t i = 0; i < args.size(); ++i) {
     const std::string_view flag = args[i];
     if (flag == "--help" || flag == "-h") {
@@ -122,31 +116,37 @@ Options parse_options(const std::vector<std::string_view>& args) {
     if (i + 1 >= args.size())
       throw UsageError("unknown option or missing value: " + std::string(flag));
     const std::string_view value = args[++i];
-    if (flag == "--udp") {
-      parse_host_port(value, o.streamer);
-      have_udp = true;
+    if (flag == "--streamer-config") {
+      o.arm_file = std::filesystem::path(std::string(value));
+      have_arm = true;
+    } else if (flag == "--system-streamer-config") {
+      o.system_file = std::filesystem::path(std::string(value));
+    } else if (flag == "--period") {
+      const double period_s = parse_number<double>(value, flag);
+      if (!(period_s >= 1e-4 && period_s <= 1.0)) throw UsageError("--period must be 0.0001..1 s");
+      o.streamer.period = needlepick::from_seconds(period_s);
     } else if (flag == "--config") {
       o.sim.config_file = std::filesystem::path(std::string(value));
     } else if (flag == "--seed") {
       o.sim.seed = parse_number<std::uint64_t>(value, flag);
-      o.streamer.seed = o.sim.seed;
+      o.streamer.faults.seed = o.sim.seed;
     } else if (flag == "--drop") {
-      o.streamer.drop_probability = parse_probability(value, flag);
+      o.streamer.faults.drop_probability = parse_probability(value, flag);
     } else if (flag == "--duplicate") {
-      o.streamer.duplicate_probability = parse_probability(value, flag);
+      o.streamer.faults.duplicate_probability = parse_probability(value, flag);
     } else if (flag == "--reorder") {
-      o.streamer.reorder_probability = parse_probability(value, flag);
+      o.streamer.faults.reorder_probability = parse_probability(value, flag);
     } else if (flag == "--command-drop") {
-      o.streamer.command_drop_probability = parse_probability(value, flag);
+      o.streamer.faults.command_drop_probability = parse_probability(value, flag);
     } else if (flag == "--command-duplicate") {
-      o.streamer.command_duplicate_probability = parse_probability(value, flag);
+      o.streamer.faults.command_duplicate_probability = parse_probability(value, flag);
     } else if (flag == "--command-reorder") {
-      o.streamer.command_reorder_probability = parse_probability(value, flag);
+      o.streamer.faults.command_reorder_probability = parse_probability(value, flag);
     } else {
       throw UsageError("unknown option " + std::string(flag));
     }
   }
-  if (!have_udp) throw UsageError("--udp HOST:PORT is required");
+  if (!have_arm) throw UsageError("--streamer-config FILE is required");
   return o;
 }
 
@@ -162,6 +162,10 @@ nlohmann::json summary(const needlepick::UdpStreamerCounters& c, double uptime_s
           {"commands_applied", c.commands_applied},
           {"commands_refused", c.commands_refused},
           {"datagrams_rejected", c.datagrams_rejected},
+          {"state_commands_ignored", c.state_commands_ignored},
+          {"system_commands", c.system_commands},
+          {"servo_jp_executed", c.servo_jp_executed},
+          {"periods", c.periods},
           {"datagrams_sent", c.datagrams_sent},
           {"send_errors", c.send_errors},
           {"receive_errors", c.receive_errors},
@@ -184,12 +188,29 @@ int run(const Options& o) {
   if (Status s = robot->activate(); !s) {
     return print_error(needlepick::status_slug(s.code()), "activate: " + s.message(), 1);
   }
-  needlepick::UdpStreamer streamer(*robot, o.streamer);
+  needlepick::UdpStreamerConfig streamer_cfg = o.streamer;
+  streamer_cfg.arm = needlepick::load_streamer_config(o.arm_file);
+  if (!o.system_file.empty()) {
+    streamer_cfg.system = needlepick::load_streamer_config(o.system_file);
+  }
+  std::unique_ptr<needlepick::UdpStreamer> streamer_owner;
+  try {
+    streamer_owner = std::make_unique<needlepick::UdpStreamer>(*robot, streamer_cfg);
+  } catch (const std::invalid_argument& e) {
+    return print_error("config", o.arm_file.string() + ": " + e.what(), 1);
+  }
+  needlepick::UdpStreamer& streamer = *streamer_owner;
   if (Status s = streamer.open(); !s) {
     return print_error(needlepick::status_slug(s.code()), s.message(), 1);
   }
-  std::cerr << "firmware_sim: listening on udp " << o.streamer.host << ":" << streamer.local_port()
-            << " (seed " << o.sim.seed << ", config " << o.sim.config_file.string() << ")\n";
+  std::cerr << "firmware_sim: arm streamer sends to udp " << streamer_cfg.arm.ip << ":"
+            << streamer_cfg.arm.port << " every " << needlepick::to_seconds(streamer_cfg.period)
+            << " s";
+  if (streamer_cfg.system) {
+    std::cerr << "; system streamer to " << streamer_cfg.system->ip << ":"
+              << streamer_cfg.system->port;
+  }
+  std::cerr << " (seed " << o.sim.seed << ", config " << o.sim.config_file.string() << ")\n";
 
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
@@ -219,8 +240,8 @@ int run(const Options& o) {
         std::cerr << "firmware_sim: received " << c.datagrams_received << ", applied "
                   << c.commands_applied << ", refused " << c.commands_refused << ", rejected "
                   << c.datagrams_rejected << ", sent " << c.datagrams_sent;
-        if (!streamer.last_rejection().empty()) {
-          std::cerr << " (last rejection: " << streamer.last_rejection() << ")";
+        if (!streamer.last_warning().empty()) {
+          std::cerr << " (last warning: " << streamer.last_warning() << ")";
         }
         if (behind > needlepick::Duration::zero()) {
           std::cerr << "; simulated time is " << needlepick::to_seconds(behind)

@@ -365,8 +365,11 @@ void SimulatedPsm::fault(JudgeEventKind kind, int axis, std::string reason) {
 void SimulatedPsm::refresh_operating_state() {
   OperatingStateReport r;
   switch (phase_) {
+    // SubState as the dVRK's: the arm's internal state name. In FAULT a real arm says "FAULT"
+    // and sends the reason as an error message; the simulated one puts the reason here.
     case ArmPhase::kDisabled:
       r.state = OperatingState::kDisabled;
+      r.sub_state = "DISABLED";
       break;
     case ArmPhase::kPowering:
       r.state = OperatingState::kDisabled;
@@ -376,6 +379,7 @@ void SimulatedPsm::refresh_operating_state() {
     case ArmPhase::kEnabled:
       r.state = OperatingState::kEnabled;
       r.is_busy = move_active_;
+      r.sub_state = is_homed_ ? "HOMED" : "ENABLED";
       break;
     case ArmPhase::kHoming:
       r.state = OperatingState::kEnabled;
@@ -384,6 +388,7 @@ void SimulatedPsm::refresh_operating_state() {
       break;
     case ArmPhase::kPaused:
       r.state = OperatingState::kPaused;
+      r.sub_state = "PAUSED";
       break;
     case ArmPhase::kFault:
       r.state = OperatingState::kFault;

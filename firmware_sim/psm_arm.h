@@ -118,7 +118,7 @@ class SimulatedPsm {
   Pose setpoint_cp() const;
   bool is_homed() const { return is_homed_; }
   bool is_busy() const { return operating_state_.is_busy; }
-  /// The fault reason ("watchdog", "tracking error on outer_pitch ...", "power loss").
+  /// The fault reason ("watchdog", "tracking error on pitch ...", "power loss").
   const std::string& fault_reason() const { return fault_reason_; }
 
   // ---- Ground truth (not visible to the controller) ----

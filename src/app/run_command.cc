@@ -180,17 +180,52 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     throw CliError(std::string(status_slug(s.code())), s.message(), 1);
 
   std::vector<std::string> warnings = runner.start();
-  // Bring-up: the control thread enables and homes the arm; wait for it before serving.
-  const auto deadline = std::chrono::steady_clock::now() + cfg.robot_io.bringup_timeout;
+  // Bring-up: the control thread enables and homes the arm; wait for it before serving. A
+  // dVRK without a system streamer is powered and homed by the operator in the dVRK console.
+  const auto started = std::chrono::steady_clock::now();
+  const auto deadline = started + cfg.robot_io.bringup_timeout;
+  const bool operator_brings_up = cfg.robot_io.backend == "dvrk" &&
+                                  !runner.robot_io().state_command_supported(StateCommand::kHome);
+  if (operator_brings_up) {
+    std::cerr << "needlepick: no system streamer (robot_io.dvrk.system_listen): power and home "
+                 "the arm in the dVRK console; waiting up to "
+              << std::chrono::duration<double>(cfg.robot_io.bringup_timeout).count() << " s\n";
+  }
   bool fresh = false;
+  auto next_report = started + std::chrono::seconds(5);
+  std::string last_problem;
   while (std::chrono::steady_clock::now() < deadline) {
     const pipeline::RobotSnapshot& r = runner.robot();
     fresh = fresh || !r.stale;
-    if (!r.stale && r.state == OperatingState::kEnabled && r.is_homed && !r.is_busy) break;
+    const std::string problem(r.link_problem.data());
+    if (problem != last_problem && !problem.empty()) {
+      std::cerr << "needlepick: robot link: " << problem << "\n";
+    }
+    last_problem = problem;
+    // A streamer that lacks an item never starts sending it: say what to add, now.
+    if (problem.rfind("the arm streamer does not send", 0) == 0) {
+      runner.stop();
+      throw CliError("robot_link", "robot bring-up failed: " + problem, 1);
+    }
+    if (!r.stale && problem.empty() && r.state == OperatingState::kEnabled && r.is_homed &&
+        !r.is_busy) {
+      break;
+    }
     if (!r.stale && runner.bringup_found_fault()) break;
+    if (std::chrono::steady_clock::now() >= next_report) {
+      next_report += std::chrono::seconds(5);
+      std::cerr << "needlepick: waiting for the arm: "
+                << (r.stale ? std::string("no state") : std::string(operating_state_name(r.state)))
+                << (r.is_homed ? ", homed" : ", not homed") << "\n";
+    }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   const pipeline::RobotSnapshot& r = runner.robot();
+  // The arm was heard but the link is not usable (a tool or state that stayed wrong).
+  if (fresh && r.link_problem[0] != '\0') {
+    runner.stop();
+    throw CliError("robot_link", "robot bring-up failed: " + std::string(r.link_problem.data()), 1);
+  }
   // An arm found in FAULT (a tripped watchdog, a tracking error before this start) is reported,
   // not cleared: serve, so that the operator sees it, and let them enable and home it.
   const bool found_fault = !r.stale && runner.bringup_found_fault();
@@ -203,30 +238,38 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     runner.stop();
     const double timeout_s = std::chrono::duration<double>(cfg.robot_io.bringup_timeout).count();
     if (!fresh) {
+      const std::string hint(r.link_problem.data());
       throw CliError("unavailable",
                      "robot bring-up failed: no state from the " + backend + " robot within " +
-                         std::to_string(timeout_s) + " s",
+                         std::to_string(timeout_s) + " s" +
+                         (hint.empty() ? std::string() : " (" + hint + ")"),
                      1);
     }
     throw CliError("unavailable",
                    "robot bring-up failed: the " + backend + " arm is " +
                        std::string(operating_state_name(r.state)) +
                        (r.is_homed ? "" : ", not homed") + " after " + std::to_string(timeout_s) +
-                       " s (" + std::string(r.sub_state.data()) + ")",
+                       " s (" + std::string(r.sub_state.data()) + ")" +
+                       (operator_brings_up ? "; power and home it in the dVRK console, or "
+                                             "configure the system streamer (docs/dvrk.md)"
+                                           : ""),
                    1);
   }
   const std::filesystem::path token_file = write_token_file(token, server.port());
   const std::string url_host = server_config.host == "0.0.0.0" ? "127.0.0.1" : server_config.host;
   const std::string base = "http://" + url_host + ":" + std::to_string(server.port());
-  nlohmann::json line = {{"url", base + "/#token=" + token},
-                         {"listen", server_config.host + ":" + std::to_string(server.port())},
-                         {"ws", "ws://" + url_host + ":" + std::to_string(server.port()) + "/ws"},
-                         {"token_file", token_file.string()},
-                         {"token_source", generated ? "generated" : "given"},
-                         {"backend", backend},
-                         {"bringup_retries", runner.bringup_retries()},
-                         {"config", config_path.string()},
-                         {"warnings", warnings}};
+  nlohmann::json line = {
+      {"url", base + "/#token=" + token},
+      {"listen", server_config.host + ":" + std::to_string(server.port())},
+      {"ws", "ws://" + url_host + ":" + std::to_string(server.port()) + "/ws"},
+      {"token_file", token_file.string()},
+      {"token_source", generated ? "generated" : "given"},
+      {"backend", backend},
+      {"bringup_retries", runner.bringup_retries()},
+      {"bringup_s",
+       std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count()},
+      {"config", config_path.string()},
+      {"warnings", warnings}};
   std::cout << line.dump() << std::endl;
   std::cerr << "needlepick: serving " << base << " (" << backend << " robot); Ctrl-C to stop\n";
   server.run(true);

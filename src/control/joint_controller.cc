@@ -34,6 +34,7 @@ JointControlTick JointController::step(Timestamp now, const RobotState& state, R
   JointControlTick tick;
   const OperatingStateReport& os = state.operating_state;
   const bool ready = !state.stale && os.state == OperatingState::kEnabled && os.is_homed &&
+                     state.link_problem.empty() && state.measured_js.valid &&
                      state.measured_js.position.all_finite();
   if (!ready) {
     // Nothing is commanded: a robot that is not ready must not receive motion. Forget the
@@ -44,11 +45,14 @@ JointControlTick JointController::step(Timestamp now, const RobotState& state, R
     return tick;
   }
   if (!initialised_) {
-    setpoint_ = state.setpoint_js.position.all_finite() ? state.setpoint_js.position
-                                                        : state.measured_js.position;
-    jaw_setpoint_ = std::isfinite(state.jaw_setpoint_js.position_rad)
-                        ? state.jaw_setpoint_js.position_rad
-                        : state.jaw_measured_js.position_rad;
+    // Start from the arm's own setpoint only when it was received and is valid; a default
+    // (never received) setpoint is zeros, which would be servoed to.
+    const bool setpoint_usable = state.setpoint_js.valid && state.setpoint_js.position.all_finite();
+    setpoint_ = setpoint_usable ? state.setpoint_js.position : state.measured_js.position;
+    const bool jaw_setpoint_usable =
+        state.jaw_setpoint_js.valid && std::isfinite(state.jaw_setpoint_js.position_rad);
+    jaw_setpoint_ = jaw_setpoint_usable ? state.jaw_setpoint_js.position_rad
+                                        : state.jaw_measured_js.position_rad;
     if (!std::isfinite(jaw_setpoint_)) jaw_setpoint_ = 0.0;
     initialised_ = true;
     last_tick_ = now;

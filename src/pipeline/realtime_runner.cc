@@ -13,7 +13,8 @@
 namespace needlepick::pipeline {
 namespace {
 
-void copy_text(std::array<char, 64>& out, const std::string& s) {
+template <std::size_t N>
+void copy_text(std::array<char, N>& out, const std::string& s) {
   const std::size_t n = std::min(s.size(), out.size() - 1);
   std::memcpy(out.data(), s.data(), n);
   out[n] = '\0';
@@ -53,6 +54,7 @@ RobotState RobotSnapshot::to_state() const {
   s.stale = stale;
   s.last_update = stamp;
   s.seq = seq;
+  s.link_problem = std::string(link_problem.data());
   return s;
 }
 
@@ -226,6 +228,10 @@ void RealtimeRunner::control_loop() {
     if (std::strncmp(snap.sub_state.data(), state.operating_state.sub_state.c_str(),
                      snap.sub_state.size() - 1) != 0) {
       copy_text(snap.sub_state, state.operating_state.sub_state);
+    }
+    if (std::strncmp(snap.link_problem.data(), state.link_problem.c_str(),
+                     snap.link_problem.size() - 1) != 0) {
+      copy_text(snap.link_problem, state.link_problem);
     }
     snap.measured = state.measured_js.position;
     snap.setpoint = state.setpoint_js.position;
@@ -418,6 +424,12 @@ void RealtimeRunner::task_loop() {
           const StateCommand sc = c->kind == CommandKind::kHome     ? StateCommand::kHome
                                   : c->kind == CommandKind::kEnable ? StateCommand::kEnable
                                                                     : StateCommand::kDisable;
+          // A backend that cannot send it at all (the dvrk backend without a system streamer)
+          // says so here, so that the caller learns it instead of waiting.
+          if (Status supported = robot_->state_command_supported(sc); !supported) {
+            reply.status = std::move(supported);
+            break;
+          }
           reply.status = state_commands_.try_push(sc)
                              ? Status::ok()
                              : Status(StatusCode::kUnavailable, "robot command queue full");

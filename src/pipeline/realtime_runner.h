@@ -63,6 +63,8 @@ struct RobotSnapshot {
   control::JointControlMode joint_mode = control::JointControlMode::kIdle;
   /// The backend's link counters (staleness episodes, rejected, duplicated, reordered items).
   RobotIoCounters link;
+  /// RobotState::link_problem ("" when none): why the backend will not let the arm move.
+  std::array<char, 512> link_problem{};
   RobotState to_state() const;
 };
 
@@ -178,6 +180,8 @@ class RealtimeRunner {
   std::string_view backend() const { return backend_; }
   /// `enable`/`home` commands the bring-up repeated because the arm had not answered (lost on
   /// the link).
+  /// The backend, for its configuration-only queries (state_command_supported); any thread.
+  const RobotIo& robot_io() const { return *robot_; }
   int bringup_retries() const { return bringup_retries_.load(std::memory_order_relaxed); }
   /// The arm was in FAULT (or PAUSED) when the control thread first saw it, so it was left so
   /// (never enabled and homed behind the operator's back).

@@ -7,6 +7,7 @@ needlepick_target(needlepick_robot_io_api)
 
 # The backends and the factory that picks one from config.
 add_library(needlepick_robot_io
+  dvrk_link.cc
   dvrk_robot_io.cc
   sim_robot_io.cc
   robot_io_config.cc

@@ -1,5 +1,6 @@
 #include "robot_io/crtk_json.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <exception>
@@ -11,11 +12,6 @@ namespace {
 
 using nlohmann::json;
 
-// dVRK 2.x names of the PSM joints, in order; the decoder checks only their count because the
-// names differ between dVRK versions and instruments.
-constexpr std::array<const char*, kPsmJointCount> kJointNames{
-    "outer_yaw",  "outer_pitch",       "outer_insertion",
-    "outer_roll", "outer_wrist_pitch", "outer_wrist_yaw"};
 constexpr const char* kJawName = "jaw";
 
 Status invalid(std::string message) {
@@ -172,24 +168,77 @@ Status require_object(const json& payload, std::string_view item) {
   return Status::ok();
 }
 
+// A joint-state array of any length up to kMaxStreamedJoints; `count` is set from Position.
+Status read_joint_array(const json* value, const std::string& what, bool optional,
+                        std::size_t& count, std::array<double, kMaxStreamedJoints>& out) {
+  if (optional && (value == nullptr || value->is_null() || (value->is_array() && value->empty()))) {
+    out.fill(0.0);
+    return Status::ok();
+  }
+  if (value == nullptr) return invalid(what + " is missing");
+  if (!value->is_array()) return invalid(what + " must be an array");
+  if (value->empty() || value->size() > kMaxStreamedJoints) {
+    return invalid(what + " must have 1.." + std::to_string(kMaxStreamedJoints) +
+                   " elements, not " + std::to_string(value->size()));
+  }
+  if (optional && value->size() != count) {
+    return invalid(what + " must have " + std::to_string(count) + " elements like Position, not " +
+                   std::to_string(value->size()));
+  }
+  std::array<double, kMaxStreamedJoints> tmp{};
+  for (std::size_t i = 0; i < value->size(); ++i) {
+    if (Status s = read_number((*value)[i], what + "[" + std::to_string(i) + "]", tmp[i]); !s) {
+      return s;
+    }
+  }
+  count = value->size();
+  out = tmp;
+  return Status::ok();
+}
+
 Result<RobotItem> decode_joint_state(const json& payload, std::string_view name, StateKind kind) {
   if (Status s = require_object(payload, name); !s) return s;
-  std::array<double, kPsmJointCount> position{};
-  std::array<double, kPsmJointCount> velocity{};
-  std::array<double, kPsmJointCount> effort{};
+  std::array<double, kMaxStreamedJoints> position{};
+  std::array<double, kMaxStreamedJoints> velocity{};
+  std::array<double, kMaxStreamedJoints> effort{};
+  std::size_t count = 0;
   JointStateItem item;
   item.kind = kind;
-  Status s = check_names(member(payload, "Name"), field(name, "Name"), kPsmJointCount);
-  if (s) s = read_numbers(member(payload, "Position"), field(name, "Position"), position);
-  if (s) s = read_optional_numbers(member(payload, "Velocity"), field(name, "Velocity"), velocity);
-  if (s) s = read_optional_numbers(member(payload, "Effort"), field(name, "Effort"), effort);
+  Status s = read_joint_array(member(payload, "Position"), field(name, "Position"), false, count,
+                              position);
+  if (s) s = check_names(member(payload, "Name"), field(name, "Name"), count);
+  if (s) {
+    s = read_joint_array(member(payload, "Velocity"), field(name, "Velocity"), true, count,
+                         velocity);
+  }
+  if (s) {
+    s = read_joint_array(member(payload, "Effort"), field(name, "Effort"), true, count, effort);
+  }
   if (s)
     s = read_timestamp(member(payload, "Timestamp"), field(name, "Timestamp"), item.value.stamp);
   if (s) s = read_bool(member(payload, "Valid"), field(name, "Valid"), item.value.valid);
   if (!s) return s;
-  item.value.position = JointPositions::from_array(position);
-  item.value.velocity = JointVelocities::from_array(velocity);
-  item.value.effort = JointEfforts::from_array(effort);
+  item.joint_count = static_cast<int>(count);
+  const json* names = member(payload, "Name");
+  if (names != nullptr && !names->is_null()) {
+    item.names_known = count == kPsmJointCount;
+    for (std::size_t i = 0; item.names_known && i < count; ++i) {
+      item.names_known = (*names)[i].get_ref<const std::string&>() == kPsmJointNames[i];
+    }
+  }
+  if (count != kPsmJointCount) {
+    item.value.valid = false;  // positions stay zero: not a tool we drive
+    return RobotItem{item};
+  }
+  std::array<double, kPsmJointCount> p{};
+  std::array<double, kPsmJointCount> v{};
+  std::array<double, kPsmJointCount> e{};
+  std::copy_n(position.begin(), kPsmJointCount, p.begin());
+  std::copy_n(velocity.begin(), kPsmJointCount, v.begin());
+  std::copy_n(effort.begin(), kPsmJointCount, e.begin());
+  item.value.position = JointPositions::from_array(p);
+  item.value.velocity = JointVelocities::from_array(v);
+  item.value.effort = JointEfforts::from_array(e);
   return RobotItem{item};
 }
 
@@ -214,7 +263,8 @@ Result<RobotItem> decode_jaw(const json& payload, std::string_view name, StateKi
   return RobotItem{item};
 }
 
-Result<RobotItem> decode_cartesian(const json& payload, std::string_view name, StateKind kind) {
+Result<RobotItem> decode_cartesian(const json& payload, std::string_view name, StateKind kind,
+                                   bool local) {
   if (Status s = require_object(payload, name); !s) return s;
   const json* pose = member(payload, "Position");
   if (pose == nullptr || !pose->is_object()) {
@@ -239,6 +289,7 @@ Result<RobotItem> decode_cartesian(const json& payload, std::string_view name, S
   std::array<double, 3> translation{};
   CartesianItem item;
   item.kind = kind;
+  item.local = local;
   Status s =
       read_numbers(member(*pose, "Translation"), field(name, "Position.Translation"), translation);
   if (s)
@@ -264,7 +315,7 @@ Result<RobotItem> decode_operating_state(const json& payload, std::string_view n
   if (s && member(payload, "Timestamp") != nullptr) {
     Timestamp stamp{0};
     s = read_timestamp(member(payload, "Timestamp"), field(name, "Timestamp"), stamp);
-    item.stamp = stamp;
+    if (stamp.count() > 0) item.stamp = stamp;  // an event that was never stamped says 0
   }
   if (!s) return s;
   const Result<OperatingState> state = parse_operating_state(state_name);
@@ -301,6 +352,7 @@ struct RobotItemName {
     return i.kind == StateKind::kMeasured ? "measured_js" : "setpoint_js";
   }
   std::string_view operator()(const CartesianItem& i) const {
+    if (i.local) return i.kind == StateKind::kMeasured ? "local/measured_cp" : "local/setpoint_cp";
     return i.kind == StateKind::kMeasured ? "measured_cp" : "setpoint_cp";
   }
   std::string_view operator()(const JawItem& i) const {
@@ -316,7 +368,8 @@ struct RobotItemEncoder {
       return invalid(std::string(kind_prefix(i.kind)) + "_js has non-finite values");
     }
     json p;
-    p["Name"] = kJointNames;
+    p["Name"] = json::array();
+    for (const std::string_view n : kPsmJointNames) p["Name"].push_back(n);
     p["Position"] = to_json_array(s.position.to_array());
     p["Velocity"] = to_json_array(s.velocity.to_array());
     p["Effort"] = to_json_array(s.effort.to_array());
@@ -377,6 +430,19 @@ struct CommandName {
   std::string_view operator()(const JawServoJp&) const { return "jaw/servo_jp"; }
   std::string_view operator()(const Hold&) const { return "hold"; }
   std::string_view operator()(const StateCommandItem&) const { return "state_command"; }
+  std::string_view operator()(const SystemCommand& c) const { return system_command_name(c.kind); }
+
+  static std::string_view system_command_name(SystemCommand::Kind k) {
+    switch (k) {
+      case SystemCommand::Kind::kPowerOn:
+        return "power_on";
+      case SystemCommand::Kind::kHome:
+        return "home";
+      case SystemCommand::Kind::kPowerOff:
+        return "power_off";
+    }
+    return "power_off";
+  }
 };
 
 struct CommandEncoder {
@@ -390,6 +456,7 @@ struct CommandEncoder {
   Result<json> operator()(const StateCommandItem& c) const {
     return json(state_command_name(c.command));
   }
+  Result<json> operator()(const SystemCommand&) const { return json(""); }
 
   static Result<json> goal(const JointPositions& q, std::string_view name) {
     if (!q.all_finite()) return invalid(std::string(name) + " goal must be finite");
@@ -435,8 +502,14 @@ Result<RobotItem> decode_robot_item(std::string_view datagram) noexcept {
     const json& payload = root.begin().value();
     if (name == "measured_js") return decode_joint_state(payload, name, StateKind::kMeasured);
     if (name == "setpoint_js") return decode_joint_state(payload, name, StateKind::kSetpoint);
-    if (name == "measured_cp") return decode_cartesian(payload, name, StateKind::kMeasured);
-    if (name == "setpoint_cp") return decode_cartesian(payload, name, StateKind::kSetpoint);
+    if (name == "local/measured_cp") {
+      return decode_cartesian(payload, name, StateKind::kMeasured, true);
+    }
+    if (name == "local/setpoint_cp") {
+      return decode_cartesian(payload, name, StateKind::kSetpoint, true);
+    }
+    if (name == "measured_cp") return decode_cartesian(payload, name, StateKind::kMeasured, false);
+    if (name == "setpoint_cp") return decode_cartesian(payload, name, StateKind::kSetpoint, false);
     if (name == "jaw/measured_js") return decode_jaw(payload, name, StateKind::kMeasured);
     if (name == "jaw/setpoint_js") return decode_jaw(payload, name, StateKind::kSetpoint);
     if (name == "operating_state") return decode_operating_state(payload, name);
@@ -473,14 +546,11 @@ Result<CommandItem> decode_command(std::string_view datagram) noexcept {
     if (name == "servo_jp" || name == "move_jp" || name == "jaw/servo_jp") {
       return decode_goal_command(payload, name);
     }
-    if (name == "hold") {
-      const bool empty_payload =
-          payload.is_null() ||
-          (payload.is_string() && payload.get_ref<const std::string&>().empty()) ||
-          (payload.is_object() && payload.empty());
-      if (!empty_payload) return invalid("hold takes no payload (\"\", null or {})");
-      return CommandItem{Hold{}};
-    }
+    // Void commands: sawSocketStreamer executes them whatever the payload.
+    if (name == "hold") return CommandItem{Hold{}};
+    if (name == "power_on") return CommandItem{SystemCommand{SystemCommand::Kind::kPowerOn}};
+    if (name == "home") return CommandItem{SystemCommand{SystemCommand::Kind::kHome}};
+    if (name == "power_off") return CommandItem{SystemCommand{SystemCommand::Kind::kPowerOff}};
     if (name == "state_command") {
       if (!payload.is_string()) return invalid("state_command payload must be a string");
       const std::string& text = payload.get_ref<const std::string&>();
@@ -489,6 +559,18 @@ Result<CommandItem> decode_command(std::string_view datagram) noexcept {
       return CommandItem{StateCommandItem{*command}};
     }
     return invalid("unknown command '" + printable(name) + "'");
+  } catch (const std::exception& e) {
+    return Status{StatusCode::kInvalidArgument, std::string("undecodable datagram: ") + e.what()};
+  } catch (...) {
+    return Status{StatusCode::kInternal, "undecodable datagram"};
+  }
+}
+
+Result<std::string> decode_item_name(std::string_view datagram) noexcept {
+  try {
+    json root;
+    if (Status s = parse_single_item(datagram, root); !s) return s;
+    return root.begin().key();
   } catch (const std::exception& e) {
     return Status{StatusCode::kInvalidArgument, std::string("undecodable datagram: ") + e.what()};
   } catch (...) {

@@ -1,6 +1,7 @@
-// CRTK items as JSON datagrams, in the format of dVRK's sawSocketStreamer (DESIGN A4): one item
-// per datagram, `{"<crtk name>": <payload>}`, shorter than 1023 bytes, no acks, no sequence
-// numbers. Used by the `dvrk` backend (client side) and by the firmware_sim streamer (robot side).
+// CRTK items as JSON datagrams, in the format of dVRK's sawSocketStreamer: one item per datagram,
+// `{"<command name>": <cisst JSON of its value>}`, shorter than 1023 bytes, no acks, no sequence
+// numbers (docs/dvrk.md). Used by the `dvrk` backend (client side) and by the firmware_sim
+// streamer emulation (robot side).
 //
 // The decoders face the network: they are pure functions of the datagram, never throw, and
 // return either a complete item or an error — never a partially filled one. They reject
@@ -11,6 +12,7 @@
 // "ReferenceFrame", "AutomaticTimestamp", ...) are ignored.
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <optional>
 #include <string>
@@ -40,16 +42,31 @@ enum class StateKind { kMeasured, kSetpoint };
 
 // ---- Robot → client ---------------------------------------------------------------------------
 
-/// `measured_js` / `setpoint_js`: six joints in dVRK order. A missing, null or empty Velocity or
-/// Effort (the dVRK sends null when it has none) decodes as zeros.
+/// Most joints a streamed joint state may have (a snake-like tool has 8).
+inline constexpr std::size_t kMaxStreamedJoints = 16;
+
+/// dVRK 2.x names of the PSM joints, in order (what the arm streams and what we send).
+inline constexpr std::array<std::string_view, kPsmJointCount> kPsmJointNames{
+    "yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"};
+
+/// `measured_js` / `setpoint_js` (cisst prmStateJoint). `joint_count` is the length of
+/// Position as streamed; `value` holds the joints only when there are six (else its positions
+/// are zero and `value.valid` is false: a tool needlepick does not drive). A missing, null or
+/// empty Velocity or Effort (cisst sends null for an empty vector) decodes as zeros.
 struct JointStateItem {
   StateKind kind = StateKind::kMeasured;
   JointState value;
+  int joint_count = kPsmJointCount;
+  /// "Name" was absent or exactly kPsmJointNames.
+  bool names_known = true;
 };
 
-/// `measured_cp` / `setpoint_cp`: frame K in R.
+/// `local/measured_cp` / `local/setpoint_cp` (frame K in R, `local` true) and `measured_cp` /
+/// `setpoint_cp` (frame K in the arm's base frame, which includes e.g. the setup joints; not
+/// used to control). cisst prmPositionCartesianGet.
 struct CartesianItem {
   StateKind kind = StateKind::kMeasured;
+  bool local = true;
   CartesianState value;
 };
 
@@ -59,8 +76,9 @@ struct JawItem {
   JawState value;
 };
 
-/// `operating_state`. The dVRK event may carry the generic "Timestamp" field; when present the
-/// client uses it to ignore a reordered, older event.
+/// `operating_state` (cisst prmOperatingState: State, SubState, IsHomed, IsBusy), as a read
+/// command or as an event. Its generic "Timestamp" field, when present and non-zero, is used to
+/// ignore a reordered, older item.
 struct OperatingStateItem {
   OperatingStateReport value;
   std::optional<Timestamp> stamp;
@@ -92,23 +110,37 @@ struct MoveJp {
 struct JawServoJp {
   double goal_rad = 0.0;
 };
-/// `{"hold":""}`.
+/// `{"hold":""}` (a void command: the streamer ignores the payload).
 struct Hold {};
-/// `{"state_command":"enable"}` and the other CRTK state commands.
+/// `{"state_command":"enable"}`. The arm's state_command takes a std::string, which the streamer
+/// cannot deserialise (cisst has no JSON reader for it): a real arm ignores it. Decoded only so
+/// that the emulation can ignore it with a warning, as the real one does; never sent.
 struct StateCommandItem {
   StateCommand command = StateCommand::kDisable;
 };
+/// The void commands of the dVRK system's `Main` interface, through the system streamer:
+/// `{"power_on":""}`, `{"home":""}`, `{"power_off":""}`.
+struct SystemCommand {
+  enum class Kind { kPowerOn, kHome, kPowerOff };
+  Kind kind = Kind::kPowerOff;
+};
 
-using CommandItem = std::variant<ServoJp, MoveJp, JawServoJp, Hold, StateCommandItem>;
+using CommandItem =
+    std::variant<ServoJp, MoveJp, JawServoJp, Hold, StateCommandItem, SystemCommand>;
 
-/// CRTK name of the command: "servo_jp", "move_jp", "jaw/servo_jp", "hold", "state_command".
+/// Name of the command: "servo_jp", "move_jp", "jaw/servo_jp", "hold", "state_command",
+/// "power_on", "home", "power_off".
 std::string_view command_name(const CommandItem& command);
 
 /// Serialises one command. Fails on non-finite goals.
 Result<std::string> encode_command(const CommandItem& command);
 
-/// Parses one incoming command datagram. Never throws. `hold` accepts "", null or {} as payload
-/// (sawSocketStreamer ignores the payload of a void command).
+/// Parses one incoming command datagram. Never throws. The void commands (`hold`, `power_on`,
+/// `home`, `power_off`) accept any payload, which sawSocketStreamer ignores.
 Result<CommandItem> decode_command(std::string_view datagram) noexcept;
+
+/// The name of the one item of a well-formed datagram, whatever its payload (the system
+/// streamer's heartbeat, e.g. `{"calibration_mode":null}`). Never throws.
+Result<std::string> decode_item_name(std::string_view datagram) noexcept;
 
 }  // namespace needlepick::crtk_json

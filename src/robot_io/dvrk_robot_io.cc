@@ -1,35 +1,40 @@
 #include "robot_io/dvrk_robot_io.h"
 
-#include <array>
 #include <cmath>
 #include <string>
 #include <utility>
-#include <variant>
-
-#include "robot_io/udp_support.h"
 
 namespace needlepick {
 namespace {
 
-namespace asio = udp_support::asio;
-using udp_support::udp;
-
-using udp_support::fail;
-using udp_support::is_would_block;
+std::string missing_items_message(std::uint32_t seen) {
+  std::string names;
+  std::string entries;
+  for (const DvrkRequiredItem& r : kDvrkRequiredItems) {
+    if ((seen & bit(r.item)) != 0) continue;
+    if (!names.empty()) {
+      names += ", ";
+      entries += ", ";
+    }
+    names += r.name;
+    entries +=
+        "{\"name\": \"" + std::string(r.name) + "\", \"type\": \"" + std::string(r.type) + "\"}";
+  }
+  return "the arm streamer does not send " + names + ": add to its \"read-commands\": " + entries +
+         " (config/dvrk/streamer-PSM1.json)";
+}
 
 }  // namespace
 
-struct DvrkRobotIo::Socket {
-  asio::io_context io;
-  udp::socket socket{io};
-  udp::endpoint robot;
-  udp::endpoint sender;
-  // Larger than any legal datagram, so that an oversized one arrives (truncated) with more than
-  // kMaxDatagramBytes and is rejected rather than parsed in part.
-  std::array<char, 2048> buffer{};
-};
-
-DvrkRobotIo::DvrkRobotIo(DvrkRobotIoConfig cfg) : cfg_(std::move(cfg)) {}
+DvrkRobotIo::DvrkRobotIo(DvrkRobotIoConfig cfg)
+    : cfg_(std::move(cfg)),
+      link_impl_(cfg_),
+      servo_period_(from_seconds(1.0 / std::max(1.0, cfg_.servo_rate_hz))) {
+  // Room for every message describe() builds, so that a change of problem in the control loop
+  // rarely allocates (it is not the steady state either way).
+  state_.link_problem.reserve(512);
+  state_.operating_state.sub_state.reserve(64);
+}
 
 DvrkRobotIo::~DvrkRobotIo() {
   // Leave a real arm holding still rather than tracking our last setpoint.
@@ -37,67 +42,30 @@ DvrkRobotIo::~DvrkRobotIo() {
 }
 
 Status DvrkRobotIo::configure() {
-  if (socket_) return Status::ok();
-  if (cfg_.port < 1 || cfg_.port > 65535) {
-    return Status{StatusCode::kInvalidArgument, "dvrk.port must be within 1..65535"};
-  }
-  if (cfg_.local_port < 0 || cfg_.local_port > 65535) {
-    return Status{StatusCode::kInvalidArgument, "dvrk.local_port must be within 0..65535"};
-  }
-  if (cfg_.stale_after <= Duration::zero()) {
-    return Status{StatusCode::kInvalidArgument, "dvrk.stale_after must be positive"};
-  }
-  auto s = std::make_unique<Socket>();
-  boost::system::error_code ec;
-  asio::ip::address address = asio::ip::make_address(cfg_.host, ec);
-  if (ec) {
-    udp::resolver resolver(s->io);
-    const auto results = resolver.resolve(cfg_.host, std::to_string(cfg_.port), ec);
-    if (ec) return fail(ec, "resolving dvrk host '" + cfg_.host + "'");
-    if (results.empty()) return Status{StatusCode::kUnavailable, "no address for " + cfg_.host};
-    address = results.begin()->endpoint().address();
-  }
-  s->robot = udp::endpoint(address, static_cast<unsigned short>(cfg_.port));
-
-  s->socket.open(s->robot.protocol(), ec);
-  if (ec) return fail(ec, "opening UDP socket");
-  // Stay on loopback when the robot is local, so tests and the simulator never listen outside.
-  asio::ip::address local;
-  if (address.is_v4()) {
-    local = address.is_loopback() ? asio::ip::address(asio::ip::address_v4::loopback())
-                                  : asio::ip::address(asio::ip::address_v4::any());
-  } else {
-    local = address.is_loopback() ? asio::ip::address(asio::ip::address_v6::loopback())
-                                  : asio::ip::address(asio::ip::address_v6::any());
-  }
-  s->socket.bind(udp::endpoint(local, static_cast<unsigned short>(cfg_.local_port)), ec);
-  if (ec) return fail(ec, "binding UDP port " + std::to_string(cfg_.local_port));
-  s->socket.non_blocking(true, ec);
-  if (ec) return fail(ec, "making the UDP socket non-blocking");
-  // Room for a few hundred datagrams if the caller is late; failure only costs margin.
-  s->socket.set_option(asio::socket_base::receive_buffer_size(1 << 18), ec);
-  socket_ = std::move(s);
+  if (configured_) return Status::ok();
+  if (Status s = link_impl_.open(); !s) return s;
+  configured_ = true;
   return Status::ok();
 }
 
 Status DvrkRobotIo::activate() {
-  if (!socket_) return Status{StatusCode::kUnavailable, "dvrk backend is not configured"};
+  if (!configured_) return Status{StatusCode::kUnavailable, "dvrk backend is not configured"};
+  if (active_) return Status::ok();
   state_ = RobotState{};
-  newest_measured_js_.reset();
-  newest_setpoint_js_.reset();
-  newest_measured_cp_.reset();
-  newest_setpoint_cp_.reset();
-  newest_jaw_measured_.reset();
-  newest_jaw_setpoint_.reset();
-  newest_operating_state_.reset();
-  received_any_ = false;
+  state_.link_problem.reserve(512);
+  state_.operating_state.sub_state.reserve(64);
+  link_ = LinkState{};
+  seen_update_seq_ = 0;
+  first_heard_.reset();
+  talking_ = false;
+  problem_ = Problem::kNone;
+  described_missing_ = 0;
   queued_state_count_ = 0;
   pending_motion_.reset();
   pending_jaw_rad_.reset();
-  last_send_.reset();
-  // sawSocketStreamer streams to whoever sent last: tell it where we are.
-  if (Status s = send(crtk_json::Hold{}); !s) return s;
-  ++protocol_.registrations;
+  hold_pending_ = false;
+  last_servo_sent_.reset();
+  link_impl_.start();
   active_ = true;
   return Status::ok();
 }
@@ -108,161 +76,184 @@ Status DvrkRobotIo::deactivate() {
   queued_state_count_ = 0;
   pending_motion_.reset();
   pending_jaw_rad_.reset();
-  return send(crtk_json::Hold{});
+  if (talking_) (void)post(LinkCommand{LinkCommand::Kind::kHold, {}, 0.0});
+  link_impl_.stop();  // sends what was posted, then joins
+  return Status::ok();
 }
 
-std::uint16_t DvrkRobotIo::local_port() const {
-  if (!socket_) return 0;
-  boost::system::error_code ec;
-  const udp::endpoint local = socket_->socket.local_endpoint(ec);
-  return ec ? std::uint16_t{0} : local.port();
+DvrkRobotIo::Problem DvrkRobotIo::diagnose(Timestamp now) const {
+  if (link_.seen_items == 0) return Problem::kNoState;
+  if ((link_.seen_items & bit(DvrkItem::kMeasuredJs)) != 0) {
+    if (link_.joint_count != kPsmJointCount) return Problem::kJointCount;
+    if (!link_.joint_names_known) return Problem::kUnknownJoints;
+    if (!state_.measured_js.valid || !state_.measured_js.position.all_finite()) {
+      return Problem::kMeasuredInvalid;
+    }
+  }
+  if (link_.operating_state_undefined) return Problem::kUndefined;
+  std::uint32_t required = 0;
+  for (const DvrkRequiredItem& r : kDvrkRequiredItems) required |= bit(r.item);
+  const bool grace_over = first_heard_ && now - *first_heard_ >= cfg_.items_grace;
+  if ((link_.seen_items & required) != required && grace_over) return Problem::kMissingItems;
+  if (!state_.operating_state_received) return Problem::kNoOperatingState;
+  if ((link_.seen_items & bit(DvrkItem::kMeasuredJs)) == 0) return Problem::kNoState;
+  return Problem::kNone;
 }
 
-bool DvrkRobotIo::is_newer(std::optional<Timestamp>& newest, Timestamp stamp) {
-  if (newest && stamp == *newest) {
-    ++counters_.duplicates;
-    return false;
+void DvrkRobotIo::describe(Problem p) {
+  std::string& m = state_.link_problem;
+  switch (p) {
+    case Problem::kNone:
+      m.clear();
+      break;
+    case Problem::kNoState:
+      m = "no measured_js from the arm streamer yet: its \"ip\"/\"port\" must be " +
+          cfg_.arm_listen + " (check with: nc -lu " +
+          cfg_.arm_listen.substr(0, cfg_.arm_listen.rfind(':')) + " " +
+          cfg_.arm_listen.substr(cfg_.arm_listen.rfind(':') + 1) + ")";
+      break;
+    case Problem::kJointCount:
+      m = "the tool streams " + std::to_string(link_.joint_count) +
+          " joints (a snake-like or unknown tool): needlepick drives only 6-joint PSM tools such "
+          "as "
+          "the Large Needle Driver";
+      break;
+    case Problem::kUnknownJoints:
+      m = "measured_js names are not the dVRK 2.x PSM joints (yaw, pitch, insertion, roll, "
+          "wrist_pitch, wrist_yaw): unknown tool or dVRK version";
+      break;
+    case Problem::kMeasuredInvalid:
+      m = "measured_js is not valid (Valid false or non-finite): the arm is not reading its "
+          "encoders";
+      break;
+    case Problem::kNoOperatingState:
+      m = "operating state unknown: no operating_state received; add {\"name\": "
+          "\"operating_state\", \"type\": \"prmOperatingState\"} to the arm streamer's "
+          "\"read-commands\" (as an event it arrives only when it changes)";
+      break;
+    case Problem::kUndefined:
+      m = "the arm's operating state is UNDEFINED: it is not configured or started in the dVRK "
+          "system";
+      break;
+    case Problem::kMissingItems:
+      m = missing_items_message(link_.seen_items);
+      described_missing_ = link_.seen_items;
+      break;
   }
-  if (newest && stamp < *newest) {
-    ++counters_.out_of_order;
-    return false;
-  }
-  newest = stamp;
-  return true;
-}
-
-bool DvrkRobotIo::apply(const crtk_json::RobotItem& item) {
-  using crtk_json::StateKind;
-  if (const auto* js = std::get_if<crtk_json::JointStateItem>(&item)) {
-    const bool measured = js->kind == StateKind::kMeasured;
-    if (!is_newer(measured ? newest_measured_js_ : newest_setpoint_js_, js->value.stamp)) {
-      return false;
-    }
-    (measured ? state_.measured_js : state_.setpoint_js) = js->value;
-    return true;
-  }
-  if (const auto* cp = std::get_if<crtk_json::CartesianItem>(&item)) {
-    const bool measured = cp->kind == StateKind::kMeasured;
-    if (!is_newer(measured ? newest_measured_cp_ : newest_setpoint_cp_, cp->value.stamp)) {
-      return false;
-    }
-    (measured ? state_.measured_cp : state_.setpoint_cp) = cp->value;
-    return true;
-  }
-  if (const auto* jaw = std::get_if<crtk_json::JawItem>(&item)) {
-    const bool measured = jaw->kind == StateKind::kMeasured;
-    if (!is_newer(measured ? newest_jaw_measured_ : newest_jaw_setpoint_, jaw->value.stamp)) {
-      return false;
-    }
-    (measured ? state_.jaw_measured_js : state_.jaw_setpoint_js) = jaw->value;
-    return true;
-  }
-  const auto& op = std::get<crtk_json::OperatingStateItem>(item);
-  // An event without a timestamp cannot be ordered; the dVRK sends it on change only.
-  if (op.stamp && !is_newer(newest_operating_state_, *op.stamp)) return false;
-  state_.operating_state = op.value;
-  state_.operating_state_received = true;
-  return true;
 }
 
 Status DvrkRobotIo::read(Timestamp now) {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
-  ++counters_.reads;
-  Socket& s = *socket_;
-  Status result = Status::ok();
-  bool reset_ordering = received_any_ && now - state_.last_update > kOrderingResetSilence;
-  bool fresh = false;
-  for (std::size_t i = 0; i < kMaxDatagramsPerRead; ++i) {
-    boost::system::error_code ec;
-    const std::size_t n = s.socket.receive_from(asio::buffer(s.buffer), s.sender, 0, ec);
-    if (is_would_block(ec)) break;
-    if (ec) {
-      ++protocol_.socket_errors;
-      result = fail(ec, "receiving from the dvrk");
-      break;
-    }
-    if (s.sender != s.robot) {
-      ++protocol_.foreign;
-      ++counters_.messages_rejected;
-      last_rejection_ = "datagram from " + s.sender.address().to_string() + ":" +
-                        std::to_string(s.sender.port()) + ", not the robot";
-      continue;
-    }
-    ++counters_.messages_received;
-    const Result<crtk_json::RobotItem> item =
-        crtk_json::decode_robot_item(std::string_view(s.buffer.data(), n));
-    if (!item) {
-      ++counters_.messages_rejected;
-      last_rejection_ = item.status().message();
-      continue;
-    }
-    if (reset_ordering) {
-      newest_measured_js_.reset();
-      newest_setpoint_js_.reset();
-      newest_measured_cp_.reset();
-      newest_setpoint_cp_.reset();
-      newest_jaw_measured_.reset();
-      newest_jaw_setpoint_.reset();
-      newest_operating_state_.reset();
-      reset_ordering = false;
-    }
-    if (apply(*item)) fresh = true;
+  const std::uint64_t reads = link_.counters.reads + 1;
+  const std::uint64_t writes = link_.counters.writes;
+  const std::uint64_t stale_transitions = link_.counters.stale_transitions;
+  if (link_impl_.read_if_new(link_)) {
+    const Timestamp last_update = state_.last_update;
+    const bool was_stale = state_.stale;
+    const std::uint64_t seq = state_.seq;
+    // Copy-assignment into strings that already have room: no allocation.
+    state_.operating_state = link_.robot.operating_state;
+    state_.operating_state_received = link_.robot.operating_state_received;
+    state_.measured_js = link_.robot.measured_js;
+    state_.setpoint_js = link_.robot.setpoint_js;
+    state_.measured_cp = link_.robot.measured_cp;
+    state_.setpoint_cp = link_.robot.setpoint_cp;
+    state_.jaw_measured_js = link_.robot.jaw_measured_js;
+    state_.jaw_setpoint_js = link_.robot.jaw_setpoint_js;
+    state_.last_update = last_update;
+    state_.stale = was_stale;
+    state_.seq = seq;
   }
-  if (fresh) {
-    received_any_ = true;
+  link_.counters.reads = reads;
+  link_.counters.writes = writes;
+  link_.counters.stale_transitions = stale_transitions;
+  if (link_.update_seq != seen_update_seq_) {
+    seen_update_seq_ = link_.update_seq;
+    if (!first_heard_) first_heard_ = now;
     state_.last_update = now;
     ++state_.seq;
   }
-  const bool stale = !received_any_ || now - state_.last_update > cfg_.stale_after;
-  if (stale && !state_.stale && received_any_) ++counters_.stale_transitions;
+  const bool heard = first_heard_.has_value();
+  const bool stale = !heard || now - state_.last_update > cfg_.stale_after;
+  if (stale && !state_.stale && heard) ++link_.counters.stale_transitions;
   state_.stale = stale;
-  if (!result) return result;
-  if (stale) {
-    return Status{StatusCode::kStale, received_any_ ? "no state from the dvrk for longer than "
-                                                      "stale_after"
-                                                    : "no state received from the dvrk yet"};
+
+  const Problem p = diagnose(now);
+  if (p != problem_ || (p == Problem::kMissingItems && link_.seen_items != described_missing_)) {
+    problem_ = p;
+    describe(p);
   }
+  // Talking: a valid measured_js of a tool we drive and a defined operating state were heard,
+  // so the arm knows where to hold and commands may go (motion needs more, see
+  // check_motion_allowed).
+  talking_ = (link_.seen_items & bit(DvrkItem::kMeasuredJs)) != 0 &&
+             link_.joint_count == kPsmJointCount && link_.joint_names_known &&
+             state_.measured_js.valid && state_.measured_js.position.all_finite() &&
+             state_.operating_state_received && !link_.operating_state_undefined;
+  if (stale) {
+    return Status{StatusCode::kStale, heard ? "no state from the dvrk for longer than stale_after"
+                                            : "no state received from the dvrk yet"};
+  }
+  if (p != Problem::kNone) return Status{StatusCode::kFailedPrecondition, state_.link_problem};
   return Status::ok();
 }
 
-Status DvrkRobotIo::send(const crtk_json::CommandItem& command) {
-  const Result<std::string> datagram = crtk_json::encode_command(command);
-  if (!datagram) return datagram.status();
-  boost::system::error_code ec;
-  socket_->socket.send_to(asio::buffer(*datagram), socket_->robot, 0, ec);
-  if (ec) {
-    // A full send buffer loses the datagram just as the network would.
-    ++protocol_.socket_errors;
-    return fail(ec, std::string("sending ") + std::string(crtk_json::command_name(command)));
-  }
-  ++counters_.commands_sent;
-  return Status::ok();
-}
+bool DvrkRobotIo::post(const LinkCommand& c) { return link_impl_.post(c); }
 
 Status DvrkRobotIo::write(Timestamp now) {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
-  ++counters_.writes;
-  if (!last_send_) last_send_ = now;  // activate() has just registered
+  ++link_.counters.writes;
   Status result = Status::ok();
-  bool sent = false;
-  const auto send_one = [&](const crtk_json::CommandItem& command) {
-    Status s = send(command);
-    if (!s && result) result = std::move(s);
-    sent = true;
+  const auto send = [&](const LinkCommand& c) {
+    if (!post(c) && result) {
+      result = Status{StatusCode::kUnavailable, "dvrk: command queue to the I/O thread is full"};
+    }
   };
+  if (!talking_) {
+    // Nothing of any kind before a valid measured_js and a known operating state.
+    queued_state_count_ = 0;
+    pending_motion_.reset();
+    pending_jaw_rad_.reset();
+    hold_pending_ = false;
+    return result;
+  }
+  using K = LinkCommand::Kind;
   for (std::size_t i = 0; i < queued_state_count_; ++i) {
-    send_one(crtk_json::StateCommandItem{queued_state_commands_[i]});
+    switch (queued_state_commands_[i]) {
+      case StateCommand::kEnable:
+        send(LinkCommand{K::kPowerOn, {}, 0.0});
+        break;
+      case StateCommand::kHome:
+        send(LinkCommand{K::kHome, {}, 0.0});
+        break;
+      case StateCommand::kDisable:
+        send(LinkCommand{K::kPowerOff, {}, 0.0});
+        break;
+      default:
+        break;  // refused by state_command()
+    }
   }
   queued_state_count_ = 0;
-  if (pending_motion_) send_one(*pending_motion_);
-  pending_motion_.reset();
-  if (pending_jaw_rad_) send_one(crtk_json::JawServoJp{*pending_jaw_rad_});
-  pending_jaw_rad_.reset();
-  if (!sent && state_.stale && now - *last_send_ >= kRegisterInterval) {
-    send_one(crtk_json::Hold{});
-    ++protocol_.registrations;
+  if (hold_pending_) {
+    send(LinkCommand{K::kHold, {}, 0.0});
+    hold_pending_ = false;
+    pending_motion_.reset();
   }
-  if (sent) last_send_ = now;
+  const bool servo_due =
+      !last_servo_sent_ || now - *last_servo_sent_ >= servo_period_ || now < *last_servo_sent_;
+  if (servo_due && (pending_motion_ || pending_jaw_rad_)) {
+    if (pending_motion_) {
+      send(*pending_motion_);
+      if (pending_motion_->kind == K::kServoJp) ++servo_sent_;
+    }
+    if (pending_jaw_rad_) send(LinkCommand{K::kJawServoJp, {}, *pending_jaw_rad_});
+    pending_motion_.reset();
+    pending_jaw_rad_.reset();
+    // Keep the rate on its grid; after a pause start afresh.
+    last_servo_sent_ = (last_servo_sent_ && now - *last_servo_sent_ < 2 * servo_period_)
+                           ? *last_servo_sent_ + servo_period_
+                           : now;
+  }
   return result;
 }
 
@@ -270,6 +261,9 @@ Status DvrkRobotIo::check_motion_allowed(std::string_view what) const {
   const std::string name(what);
   if (!active_) return Status{StatusCode::kUnavailable, name + ": dvrk backend is not active"};
   if (state_.stale) return Status{StatusCode::kStale, name + ": the robot state is stale"};
+  if (problem_ != Problem::kNone) {
+    return Status{StatusCode::kFailedPrecondition, name + ": " + state_.link_problem};
+  }
   const OperatingStateReport& op = state_.operating_state;
   if (op.state == OperatingState::kFault) {
     return Status{StatusCode::kFault, name + ": the robot is in FAULT (" + op.sub_state + ")"};
@@ -281,8 +275,34 @@ Status DvrkRobotIo::check_motion_allowed(std::string_view what) const {
   return Status::ok();
 }
 
+Status DvrkRobotIo::state_command_supported(StateCommand command) const {
+  switch (command) {
+    case StateCommand::kEnable:
+    case StateCommand::kHome:
+    case StateCommand::kDisable:
+      if (!cfg_.system_listen.empty()) return Status::ok();
+      return Status{StatusCode::kFailedPrecondition,
+                    std::string(state_command_name(command)) +
+                        ": no system streamer is configured (robot_io.dvrk.system_listen); power "
+                        "and home the arm in the dVRK console"};
+    case StateCommand::kUnhome:
+    case StateCommand::kPause:
+    case StateCommand::kResume:
+      break;
+  }
+  return Status{StatusCode::kFailedPrecondition,
+                std::string(state_command_name(command)) +
+                    ": not available through sawSocketStreamer (the arm's state_command takes a "
+                    "string the streamer cannot pass); use the dVRK console"};
+}
+
 Status DvrkRobotIo::state_command(StateCommand command) {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
+  if (Status s = state_command_supported(command); !s) return s;
+  if (!talking_) {
+    return Status{StatusCode::kUnavailable,
+                  std::string(state_command_name(command)) + ": the arm has not been heard yet"};
+  }
   if (queued_state_count_ == kMaxQueuedStateCommands) {
     return Status{StatusCode::kUnavailable, "too many state commands queued before write()"};
   }
@@ -293,14 +313,16 @@ Status DvrkRobotIo::state_command(StateCommand command) {
 Status DvrkRobotIo::servo_jp(const JointPositions& goal) {
   if (!goal.all_finite()) return Status{StatusCode::kInvalidArgument, "servo_jp: non-finite goal"};
   if (Status s = check_motion_allowed("servo_jp"); !s) return s;
-  pending_motion_ = crtk_json::ServoJp{goal};
+  pending_motion_ = LinkCommand{LinkCommand::Kind::kServoJp, goal.to_array(), 0.0};
   return Status::ok();
 }
 
 Status DvrkRobotIo::move_jp(const JointPositions& goal) {
   if (!goal.all_finite()) return Status{StatusCode::kInvalidArgument, "move_jp: non-finite goal"};
   if (Status s = check_motion_allowed("move_jp"); !s) return s;
-  pending_motion_ = crtk_json::MoveJp{goal};
+  pending_motion_ = LinkCommand{LinkCommand::Kind::kMoveJp, goal.to_array(), 0.0};
+  // A trajectory goal is not a servo stream: it goes at the next write.
+  last_servo_sent_.reset();
   return Status::ok();
 }
 
@@ -315,7 +337,10 @@ Status DvrkRobotIo::jaw_servo_jp(double goal_rad) {
 
 Status DvrkRobotIo::hold() {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
-  pending_motion_ = crtk_json::Hold{};
+  if (!talking_) {
+    return Status{StatusCode::kUnavailable, "hold: the arm has not been heard yet"};
+  }
+  hold_pending_ = true;
   return Status::ok();
 }
 

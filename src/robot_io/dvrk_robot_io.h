@@ -1,64 +1,58 @@
-// The `dvrk` RobotIo backend: a client of dVRK's sawSocketStreamer (JSON over UDP, DESIGN A4).
+// The `dvrk` RobotIo backend: a client of the dVRK's sawSocketStreamer components (JSON over UDP;
+// docs/dvrk.md). The sockets, encoding and decoding live in DvrkLink's I/O thread; this object
+// runs on the caller's (control) thread and only exchanges fixed-size values with it, so read()
+// and write() never build JSON, touch a socket or allocate in their steady state.
 //
-// Protocol, as the streamer speaks it: one CRTK item per datagram (crtk_json.h), streamed every
-// period (10 ms in the dVRK example) to the last address that sent it a command; no acks, no
-// sequence numbers. So this client
-//  * registers itself: activate() sends `{"hold":""}` — the one command that is harmless in any
-//    state — so that the streamer learns our address; while the robot is silent (stale), write()
-//    repeats that `hold` every kRegisterInterval when nothing else was sent, so that a restarted
-//    streamer finds us again (and a silent arm is told to stop, the safe reaction);
-//  * drains every pending datagram in read(now) without blocking (non-blocking socket, receive
-//    until would_block; at most kMaxDatagramsPerRead per call so a flood cannot stall the
-//    caller) and applies, per item kind, only one newer than the newest applied (robot
-//    Timestamp), so loss, duplication and reordering never move state backwards;
-//  * accepts datagrams from the configured robot endpoint only; malformed ones are counted in
-//    `messages_rejected` and never applied (all-or-nothing per datagram);
-//  * declares the robot stale when no new state item arrived for `stale_after` (default 50 ms,
-//    measured on the caller's clock): `state().stale` becomes true, read() returns kStale and
-//    `stale_transitions` counts fresh → stale changes. After a silence of kOrderingResetSilence
-//    the timestamp ordering is reset, because a restarted dVRK restarts its clock (far longer
-//    than any reordering delay, so it cannot let an old datagram through).
+// Safety rules, in the order they are checked by read():
+//  * nothing is ready before a valid `measured_js` (Valid true, six finite positions, the dVRK
+//    2.x PSM joint names) and a known operating state (not UNDEFINED) have arrived; until then
+//    no command of any kind is sent, not even `hold`;
+//  * an 8-joint (snake-like) or otherwise unknown tool, `Valid: false`, or an operating state
+//    that never arrived (the streamer forwards `operating_state` as an event on change only,
+//    unless it is also one of its read commands) leave the arm "not ready", with the reason in
+//    `state().link_problem`;
+//  * once the first state datagram is `items_grace` old, every item needlepick needs that never
+//    arrived is named in link_problem, with what to add to the streamer's read-commands;
+//  * the robot is stale when no new state item arrived for `stale_after` (caller's clock).
+// Motion commands are refused unless the robot is fresh, has no link problem, and is ENABLED
+// and homed. servo_jp / jaw/servo_jp go out at `servo_rate_hz` (the streamer executes what
+// arrived once per period, the last of a burst winning); hold goes out at once.
 //
-// Commands are latched and sent by the next write(now): queued state commands first (up to
-// kMaxQueuedStateCommands, in order), then the latest motion command (servo_jp, move_jp or hold;
-// the newest replaces an unsent one), then the latest jaw/servo_jp. Motion commands are refused
-// unless the robot is fresh (kStale otherwise) and ENABLED and homed (kFault otherwise, as the
-// sim backend) — the dVRK would ignore them anyway, and control must not act on a stale robot.
-// `hold` is always latched.
+// State commands: the arm's `state_command` takes a string, which the streamer cannot pass, so
+// enable / home / disable become the system streamer's `power_on` / `home` / `power_off` when
+// `system_listen` is configured; otherwise they are refused (the operator powers and homes the
+// arm in the dVRK console). unhome, pause and resume are never available.
 #pragma once
 
-#include <array>
-#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
 
-#include "robot_io/crtk_json.h"
+#include "robot_io/dvrk_link.h"
 #include "robot_io/robot_io.h"
 #include "robot_io/robot_io_config.h"
 
 namespace needlepick {
 
-/// Counters specific to the UDP protocol, beyond RobotIoCounters.
-/// (Duplicated and reordered items are counted in RobotIoCounters.)
-struct DvrkProtocolCounters {
-  /// Datagrams from an address other than the robot's (also counted as rejected).
-  std::uint64_t foreign = 0;
-  /// Socket errors on receive or send other than would_block.
-  std::uint64_t socket_errors = 0;
-  /// `hold` datagrams sent to (re)register with the streamer.
-  std::uint64_t registrations = 0;
+/// The read commands needlepick needs from the arm streamer, with why (docs/dvrk.md).
+struct DvrkRequiredItem {
+  DvrkItem item;
+  std::string_view name;  // as in the streamer config
+  std::string_view type;  // its cisst type, as in the streamer config
 };
+inline constexpr std::array<DvrkRequiredItem, 6> kDvrkRequiredItems{{
+    {DvrkItem::kMeasuredJs, "measured_js", "prmStateJoint"},
+    {DvrkItem::kSetpointJs, "setpoint_js", "prmStateJoint"},
+    {DvrkItem::kLocalMeasuredCp, "local/measured_cp", "prmPositionCartesianGet"},
+    {DvrkItem::kJawMeasuredJs, "jaw/measured_js", "prmStateJoint"},
+    {DvrkItem::kJawSetpointJs, "jaw/setpoint_js", "prmStateJoint"},
+    {DvrkItem::kOperatingState, "operating_state", "prmOperatingState"},
+}};
 
 class DvrkRobotIo final : public RobotIo {
  public:
-  /// Repeat of the registration `hold` while the robot is silent.
-  static constexpr Duration kRegisterInterval = std::chrono::milliseconds(100);
-  /// Silence after which robot timestamps may restart from zero.
-  static constexpr Duration kOrderingResetSilence = std::chrono::seconds(1);
-  static constexpr std::size_t kMaxDatagramsPerRead = 4096;
   static constexpr std::size_t kMaxQueuedStateCommands = 4;
 
   explicit DvrkRobotIo(DvrkRobotIoConfig cfg);
@@ -66,67 +60,77 @@ class DvrkRobotIo final : public RobotIo {
   DvrkRobotIo(const DvrkRobotIo&) = delete;
   DvrkRobotIo& operator=(const DvrkRobotIo&) = delete;
 
-  /// Resolves the robot address and binds the local UDP socket (to 127.0.0.1 when the robot is
-  /// on loopback, otherwise to all interfaces) on `local_port`.
+  /// Binds the listen addresses (an error names the field and the address).
   Status configure() override;
-  /// Sends the registration `hold` and starts accepting state.
+  /// Starts the I/O thread and accepting state.
   Status activate() override;
-  /// Sends `hold`, drops unsent commands and stops; configure() state is kept.
+  /// Sends `hold` if the arm was ready, then stops the I/O thread; configure() state is kept.
   Status deactivate() override;
 
   Status read(Timestamp now) override;
   Status write(Timestamp now) override;
 
   const RobotState& state() const override { return state_; }
-  RobotIoCounters counters() const override { return counters_; }
-  const DvrkProtocolCounters& protocol_counters() const { return protocol_; }
+  RobotIoCounters counters() const override { return link_.counters; }
+  const DvrkProtocolCounters& protocol_counters() const { return link_.protocol; }
   /// Why the last rejected datagram was rejected ("" if none was).
-  const std::string& last_rejection() const { return last_rejection_; }
-  /// Local UDP port after configure() (0 before).
-  std::uint16_t local_port() const;
+  std::string last_rejection() const { return std::string(link_.last_rejection.data()); }
+  /// Bound ports after configure() (0 before / without a system streamer).
+  std::uint16_t arm_port() const { return link_impl_.arm_port(); }
+  std::uint16_t system_port() const { return link_impl_.system_port(); }
+  /// The link has heard a valid measured_js and a defined operating state (commands may go).
+  bool talking() const { return talking_; }
+  /// servo_jp datagrams handed to the I/O thread.
+  std::uint64_t servo_sent() const { return servo_sent_; }
 
   Status state_command(StateCommand command) override;
   Status servo_jp(const JointPositions& goal) override;
   Status jaw_servo_jp(double goal_rad) override;
   Status move_jp(const JointPositions& goal) override;
   Status hold() override;
+  Status state_command_supported(StateCommand command) const override;
 
   std::string_view backend() const override { return "dvrk"; }
 
  private:
-  struct Socket;  // Boost.Asio stays out of this header.
-
-  /// Applies one decoded item; false when it was older than or equal to the newest of its kind.
-  bool apply(const crtk_json::RobotItem& item);
-  bool is_newer(std::optional<Timestamp>& newest, Timestamp stamp);
+  /// What is wrong with the link, as a short code; the message is built only when it changes.
+  enum class Problem {
+    kNone,
+    kNoState,
+    kJointCount,
+    kUnknownJoints,
+    kMeasuredInvalid,
+    kNoOperatingState,
+    kUndefined,
+    kMissingItems,
+  };
+  Problem diagnose(Timestamp now) const;
+  void describe(Problem p);
   Status check_motion_allowed(std::string_view what) const;
-  Status send(const crtk_json::CommandItem& command);
+  bool post(const LinkCommand& c);
 
   DvrkRobotIoConfig cfg_;
-  std::unique_ptr<Socket> socket_;
+  DvrkLink link_impl_;
+  bool configured_ = false;
   bool active_ = false;
 
+  LinkState link_;
   RobotState state_;
-  RobotIoCounters counters_;
-  DvrkProtocolCounters protocol_;
-  std::string last_rejection_;
-
-  // Newest applied robot timestamp per item kind.
-  std::optional<Timestamp> newest_measured_js_;
-  std::optional<Timestamp> newest_setpoint_js_;
-  std::optional<Timestamp> newest_measured_cp_;
-  std::optional<Timestamp> newest_setpoint_cp_;
-  std::optional<Timestamp> newest_jaw_measured_;
-  std::optional<Timestamp> newest_jaw_setpoint_;
-  std::optional<Timestamp> newest_operating_state_;
-  bool received_any_ = false;
+  std::uint64_t seen_update_seq_ = 0;
+  std::optional<Timestamp> first_heard_;
+  bool talking_ = false;
+  Problem problem_ = Problem::kNone;
+  std::uint32_t described_missing_ = 0;
 
   // Latched commands.
   std::array<StateCommand, kMaxQueuedStateCommands> queued_state_commands_{};
   std::size_t queued_state_count_ = 0;
-  std::optional<crtk_json::CommandItem> pending_motion_;
+  std::optional<LinkCommand> pending_motion_;
   std::optional<double> pending_jaw_rad_;
-  std::optional<Timestamp> last_send_;
+  bool hold_pending_ = false;
+  std::optional<Timestamp> last_servo_sent_;
+  Duration servo_period_;
+  std::uint64_t servo_sent_ = 0;
 };
 
 /// The `dvrk` backend for the factory.

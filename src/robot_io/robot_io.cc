@@ -6,7 +6,8 @@
 namespace needlepick {
 namespace {
 
-constexpr std::array<std::pair<OperatingState, std::string_view>, 4> kStates{{
+constexpr std::array<std::pair<OperatingState, std::string_view>, 5> kStates{{
+    {OperatingState::kUndefined, "UNDEFINED"},
     {OperatingState::kDisabled, "DISABLED"},
     {OperatingState::kEnabled, "ENABLED"},
     {OperatingState::kPaused, "PAUSED"},

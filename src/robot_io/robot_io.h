@@ -18,10 +18,11 @@
 
 namespace needlepick {
 
-/// CRTK `operating_state.state`.
-enum class OperatingState { kDisabled, kEnabled, kPaused, kFault };
+/// CRTK `operating_state.state`. kUndefined is what a dVRK arm reports before it is configured
+/// (cisst's prmOperatingState::UNDEFINED): never ready.
+enum class OperatingState { kDisabled, kEnabled, kPaused, kFault, kUndefined };
 std::string_view operating_state_name(OperatingState s);  // "DISABLED", "ENABLED", ...
-/// Parses "DISABLED" / "ENABLED" / "PAUSED" / "FAULT".
+/// Parses "UNDEFINED" / "DISABLED" / "ENABLED" / "PAUSED" / "FAULT".
 Result<OperatingState> parse_operating_state(std::string_view name);
 
 /// CRTK `state_command` values.
@@ -34,8 +35,9 @@ struct OperatingStateReport {
   OperatingState state = OperatingState::kDisabled;
   bool is_homed = false;
   bool is_busy = false;
-  /// Free text: the fault reason ("watchdog", "tracking error on outer_pitch", ...) or the
-  /// transition in progress ("POWERING", "HOMING").
+  /// The arm's internal state, as the dVRK's `SubState` ("DISABLED", "POWERING", "ENABLED",
+  /// "HOMING", "HOMED", "FAULT", …); the simulated arm puts its fault reason here
+  /// ("watchdog", "tracking error on pitch").
   std::string sub_state;
 };
 
@@ -86,6 +88,11 @@ struct RobotState {
   bool stale = true;
   /// Increases by one each read() that brought new state.
   std::uint64_t seq = 0;
+  /// Why the backend will not let the arm move although it may hear it ("" when nothing is
+  /// wrong with the link): a streamer that does not send an item needlepick needs, an invalid
+  /// measured_js, an unsupported tool, an UNDEFINED or unknown operating state. Motion commands
+  /// are refused while it is set.
+  std::string link_problem;
 };
 
 /// Counters every backend keeps, reported as telemetry and in test figures.
@@ -132,6 +139,14 @@ class RobotIo {
   virtual Status move_jp(const JointPositions& goal) = 0;
   /// Stop and hold the current position (dVRK `hold`).
   virtual Status hold() = 0;
+
+  /// Whether this backend can send `command` at all (not whether the arm's state allows it):
+  /// the `dvrk` backend powers and homes only through the system streamer, when one is
+  /// configured. Depends on configuration only, so any thread may call it. Default: yes.
+  virtual Status state_command_supported(StateCommand command) const {
+    (void)command;
+    return Status::ok();
+  }
 
   /// Backend name as in config: "sim" or "dvrk".
   virtual std::string_view backend() const = 0;

@@ -11,17 +11,41 @@
 
 namespace needlepick {
 
-/// Settings of the `dvrk` backend (a sawSocketStreamer client over UDP).
+/// Settings of the `dvrk` backend: a client of the dVRK's sawSocketStreamer components over UDP
+/// (docs/dvrk.md). A streamer's "ip"/"port" is its *destination*: it sends every state datagram
+/// there from an ephemeral port and takes commands on that same socket, so this client binds the
+/// addresses below and answers to the source of the latest valid state datagram.
 struct DvrkRobotIoConfig {
-  /// The streamer's address. Defaults 127.0.0.1 and 48051 (dVRK's PSM1 example).
-  std::string host = "127.0.0.1";
-  int port = 48051;
-  /// Local UDP port to bind; 0 picks any free port. Default 0.
-  int local_port = 0;
+  /// Where the arm's streamer sends (its "ip"/"port"), bound by this client.
+  /// Default 127.0.0.1:48051 (upstream's PSM1 example).
+  std::string arm_listen = "127.0.0.1:48051";
+  /// The host the streamers run on: datagrams from any other host are counted and dropped.
+  /// Default 127.0.0.1.
+  std::string streamer_host = "127.0.0.1";
+  /// Where the system streamer (the dVRK system's `Main` interface: power_on, home, power_off)
+  /// sends, bound by this client; empty when there is none (the operator powers and homes the
+  /// arm in the dVRK console). Default empty.
+  std::string system_listen;
   /// The robot counts as silent/stale when no state datagram arrived for this long.
-  /// Default 50 ms.
+  /// Default 50 ms (five periods of the streamer's default 10 ms).
   Duration stale_after = std::chrono::milliseconds(50);
+  /// Rate at which servo_jp / jaw/servo_jp go out. The streamer executes every command that
+  /// arrived once per period, in order, so faster than 1/period only the last of each burst
+  /// counts — but then a lost datagram costs nothing, while at 1/period it doubles the arm's
+  /// next setpoint step (docs/dvrk.md, "Rate"). Default 1000 Hz (every control tick).
+  double servo_rate_hz = 1000.0;
+  /// After the first state datagram, how long to wait for every item needlepick needs before
+  /// reporting the missing ones. Default 1 s (a hundred periods).
+  Duration items_grace = std::chrono::seconds(1);
 };
+
+/// "HOST:PORT" (HOST an IPv4/IPv6 literal, "[::1]" allowed, or a name; PORT 0..65535) split in
+/// two; throws std::invalid_argument naming `what` when malformed.
+struct HostPort {
+  std::string host;
+  int port = 0;
+};
+HostPort parse_host_port(const std::string& text, const std::string& what);
 
 /// Settings of the `sim` backend (firmware_sim linked in process).
 struct SimRobotIoConfig {

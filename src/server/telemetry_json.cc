@@ -95,6 +95,9 @@ nlohmann::json robot_json(const TelemetryContext& c, const pipeline::RobotSnapsh
           {"frames_R_m", frames},
           {"stale", r.stale},
           {"link", link_json(r.link)},
+          {"link_problem", r.link_problem[0] == '\0'
+                               ? nlohmann::json(nullptr)
+                               : nlohmann::json(std::string(r.link_problem.data()))},
           {"joint_control", std::string(control::joint_control_mode_name(r.joint_mode))}};
 }
 
@@ -190,6 +193,7 @@ nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnaps
           {"jaw", {{"position", r["jaw"]["position"]}}},
           {"robot_stale", robot.stale},
           {"robot_link", r["link"]},
+          {"robot_link_problem", r["link_problem"]},
           {"backend", c.backend}};
 }
 

@@ -28,6 +28,10 @@ struct ItemInvariants {
     NEEDLEPICK_FUZZ_CHECK(i.value.position.all_finite() && i.value.velocity.all_finite() &&
                           i.value.effort.all_finite());
     NEEDLEPICK_FUZZ_CHECK(stamp_in_range(i.value.stamp));
+    NEEDLEPICK_FUZZ_CHECK(i.joint_count >= 1 &&
+                          i.joint_count <= static_cast<int>(kMaxStreamedJoints));
+    // A tool of another joint count is never a valid six-joint state.
+    NEEDLEPICK_FUZZ_CHECK(i.joint_count == kPsmJointCount || !i.value.valid);
   }
   void operator()(const CartesianItem& i) const {
     NEEDLEPICK_FUZZ_CHECK(i.value.X_RK.matrix().allFinite());
@@ -51,6 +55,7 @@ struct CommandInvariants {
   void operator()(const JawServoJp& c) const { NEEDLEPICK_FUZZ_CHECK(std::isfinite(c.goal_rad)); }
   void operator()(const Hold&) const {}
   void operator()(const StateCommandItem&) const {}
+  void operator()(const SystemCommand&) const {}
 };
 
 // An encoder may refuse a decoded value only because its encoding is too long for a datagram

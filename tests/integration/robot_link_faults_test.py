@@ -1,6 +1,9 @@
 #!/usr/bin/python3
 """Robot-link and process faults (issue 8): `needlepick run` with the `dvrk` backend against the
-standalone firmware_sim over loopback UDP.
+standalone firmware_sim over loopback UDP, in sawSocketStreamer's topology: firmware_sim's arm and
+system streamers (config/dvrk/streamer-*.json, their ports rewritten to free ones) send to the
+ports that needlepick binds (robot_io.dvrk.arm_listen / system_listen), from ephemeral ports
+where they also take commands.
 
     tests/integration/robot_link_faults_test.py --binary build/bin/needlepick \
         --firmware-sim build/bin/firmware_sim --config-dir config [--grasps 4] [--loss 0.2]
@@ -17,13 +20,14 @@ Checks:
   bringup_over_lossy_commands
                      70 % of the commands lost: `run` still enables and homes the arm, 3 times.
   kill9_mid_grasp    `needlepick` is SIGKILLed mid-grasp; the arm (firmware_sim outlives it) must
-                     hold its last setpoint: a probe of our own reads firmware_sim's stream for
-                     a few seconds (its setpoint must not change at all, its joints must stay
+                     hold its last setpoint: a probe of our own binds the port needlepick had
+                     (free once it is dead) and reads firmware_sim's stream for a few seconds (its setpoint must not change at all, its joints must stay
                      within encoder noise once settled). A restarted `needlepick` must come up
                      with the task IDLE, report the arm's real state and joints, and never move
                      it or resume the grasp on its own (status polled for a few seconds).
   restart_on_faulted_arm
-                     the arm faults while no controller runs; a started `needlepick` reports the
+                     the arm faults while no controller runs (the probe, in needlepick's place,
+                     sends it a servo_jp jump); a started `needlepick` reports the
                      FAULT and leaves it (no enable, no homing, no motion; start_grasp refused).
 
 Nothing here asserts how fast anything is (the machines are small and shared): timeouts are
@@ -65,35 +69,93 @@ JAW_HOLD_TOLERANCE_RAD = 5e-4
 MOVING_STATES = {"FOLLOWING", "APPROACHING", "GRASPING", "RETURNING"}
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_udp_port(*taken: int) -> int:
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in taken:
+            return port
 
 
-def write_dvrk_config(directory: pathlib.Path, config_dir: pathlib.Path, port: int) -> pathlib.Path:
-    """config/system.dvrk.json with absolute paths and the firmware_sim's port."""
+def read_streamer_config(path: pathlib.Path) -> dict:
+    """A sawSocketStreamer configuration file: JSON with C comments (as upstream's)."""
+    text = path.read_text()
+    out, i, in_string = [], 0, False
+    while i < len(text):
+        c = text[i]
+        if in_string:
+            out.append(c)
+            if c == "\\":
+                out.append(text[i + 1])
+                i += 1
+            elif c == '"':
+                in_string = False
+        elif c == '"':
+            in_string = True
+            out.append(c)
+        elif text.startswith("/*", i):
+            i = text.index("*/", i + 2) + 1
+        elif text.startswith("//", i):
+            i = text.find("\n", i)
+            if i < 0:
+                break
+            out.append("\n")
+        else:
+            out.append(c)
+        i += 1
+    return json.loads("".join(out))
+
+
+def write_streamer_config(directory: pathlib.Path, source: pathlib.Path, port: int) -> pathlib.Path:
+    """A copy of a streamer configuration that sends to 127.0.0.1:port (which needlepick binds)."""
+    cfg = read_streamer_config(source)
+    cfg["ip"] = "127.0.0.1"
+    cfg["port"] = str(port)  # upstream writes the port as a string
+    path = directory / f"{source.stem}.{port}.json"
+    path.write_text(json.dumps(cfg, indent=2))
+    return path
+
+
+def write_dvrk_config(directory: pathlib.Path, config_dir: pathlib.Path, arm_port: int,
+                      system_port: int) -> pathlib.Path:
+    """config/system.dvrk.json with absolute paths, listening where firmware_sim's streamers send."""
     cfg = json.loads((config_dir / "system.dvrk.json").read_text())
     cfg["robot"]["kinematics"] = str(config_dir / cfg["robot"]["kinematics"])
     for key in ("stereo", "X_EW", "X_RW"):
         cfg["calibration"][key] = str(config_dir / cfg["calibration"][key])
-    cfg["robot_io"]["dvrk"]["port"] = port
+    cfg["robot_io"]["dvrk"]["arm_listen"] = f"127.0.0.1:{arm_port}"
+    cfg["robot_io"]["dvrk"]["system_listen"] = f"127.0.0.1:{system_port}"
+    cfg["robot_io"]["dvrk"]["streamer_host"] = "127.0.0.1"
     cfg["robot_io"]["bringup_timeout_s"] = 60.0  # a backstop on a loaded machine
-    path = directory / f"system.dvrk.{port}.json"
+    path = directory / f"system.dvrk.{arm_port}.json"
     path.write_text(json.dumps(cfg, indent=2))
     return path
 
 
 class FirmwareSim:
-    """The standalone simulated dVRK on 127.0.0.1:port."""
+    """The standalone simulated dVRK; its arm and system streamers send to 127.0.0.1:arm_port and
+    127.0.0.1:system_port (config/dvrk/streamer-*.json with those ports), which the client binds.
+    """
 
-    def __init__(self, binary: str, port: int, extra_args: list[str]):
-        self.port = port
-        self.cmd = [binary, "--udp", f"127.0.0.1:{port}"] + extra_args
+    def __init__(self, binary: str, tmp: pathlib.Path, config_dir: pathlib.Path,
+                 extra_args: list[str]):
+        self.arm_port = free_udp_port()
+        self.system_port = free_udp_port(self.arm_port)
+        dvrk = config_dir / "dvrk"
+        self.arm_config = write_streamer_config(tmp, dvrk / "streamer-PSM1.json", self.arm_port)
+        self.system_config = write_streamer_config(tmp, dvrk / "streamer-system.json",
+                                                   self.system_port)
+        self.cmd = [binary, "--streamer-config", str(self.arm_config),
+                    "--system-streamer-config", str(self.system_config)] + extra_args
         self._stderr = tempfile.TemporaryFile(mode="w+b")
         self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=self._stderr, preexec_fn=api._die_with_parent)
         self.summary: dict = {}
+
+    def dvrk_config(self, tmp: pathlib.Path, config_dir: pathlib.Path) -> pathlib.Path:
+        """needlepick's system config for this simulator."""
+        return write_dvrk_config(tmp, config_dir, self.arm_port, self.system_port)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -139,33 +201,38 @@ class FirmwareSim:
 
 
 class ArmProbe:
-    """Reads firmware_sim's state stream directly, as a second sawSocketStreamer client.
+    """Reads firmware_sim's arm stream directly, in needlepick's place.
 
-    The streamer sends to the last sender of a valid command, so the probe sends one that changes
-    nothing: `resume` (a no-op on an ENABLED arm, refused by a DISABLED or FAULT one — and a
-    refused command still makes its sender the destination). Collects measured_js, setpoint_js,
-    jaw/measured_js and operating_state, keyed by the arm's own timestamps."""
+    The arm streamer sends to its configured port (the one needlepick binds), or to whoever sent
+    it a datagram last — needlepick, from that same port. With needlepick dead nobody holds the
+    port, so the probe binds it and receives the stream without sending anything. Commands
+    (send) go to the streamer's source port, learnt from the stream. Collects measured_js,
+    setpoint_js, jaw/measured_js and operating_state, keyed by the arm's own timestamps."""
 
     def __init__(self, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+        self.sock.bind(("127.0.0.1", port))  # free: needlepick, which bound it, is dead
         self.sock.settimeout(0.2)
-        self.target = ("127.0.0.1", port)
+        self.streamer: Optional[tuple[str, int]] = None  # its source address, from the stream
         self.items: dict[str, list[tuple[float, list[float]]]] = {
             "measured_js": [], "setpoint_js": [], "jaw/measured_js": []}
         self.operating_states: list[dict] = []
+        self.datagrams = 0
 
     def collect(self, seconds: float) -> None:
-        self.sock.sendto(b'{"state_command":"resume"}', self.target)
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             try:
                 data, sender = self.sock.recvfrom(4096)
             except socket.timeout:
                 continue
-            if sender != self.target:
+            if sender[0] != "127.0.0.1":
                 continue
-            msg = json.loads(data)
+            if self.streamer is not None and sender != self.streamer:
+                continue  # only the arm streamer sends here
+            self.streamer = sender
+            self.datagrams += 1
+            msg = json.loads(data)  # one item per datagram, ending with a newline
             key, value = next(iter(msg.items()))
             if key in self.items:
                 self.items[key].append((float(value["Timestamp"]), [float(v) for v in value["Position"]]))
@@ -175,7 +242,9 @@ class ArmProbe:
             series.sort(key=lambda s: s[0])
 
     def send(self, item: dict) -> None:
-        self.sock.sendto(json.dumps(item).encode(), self.target)
+        if self.streamer is None:
+            raise CheckFailed("the probe has not heard the arm streamer: nowhere to send")
+        self.sock.sendto(json.dumps(item).encode(), self.streamer)
 
     def clear(self) -> None:
         for series in self.items.values():
@@ -287,15 +356,16 @@ async def grasp_once(client: api.RpcClient, server: api.ServerProcess, sim: Firm
 
 
 async def lossy_link_grasps(args, children: Children, figures: dict, tmp: pathlib.Path) -> None:
-    port = free_udp_port()
     loss = args.loss
     faults = [f"{loss}"] * 6
-    sim = children.add(FirmwareSim(args.firmware_sim, port, [
+    sim = children.add(FirmwareSim(args.firmware_sim, tmp, args.config_dir, [
         "--seed", "8", "--drop", faults[0], "--duplicate", faults[1], "--reorder", faults[2],
         "--command-drop", faults[3], "--command-duplicate", faults[4], "--command-reorder", faults[5]]))
-    config = write_dvrk_config(tmp, args.config_dir, port)
+    config = sim.dvrk_config(tmp, args.config_dir)
     server, ready_s = await start_server(args, children, config)
-    note(f"run up with the dvrk backend over a {loss:.0%} lossy link in {ready_s:.1f} s")
+    note(f"run up with the dvrk backend over a {loss:.0%} lossy link in {ready_s:.1f} s (bring-up "
+         f"{server.info.get('bringup_s', float('nan')):.2f} s, "
+         f"{server.info.get('bringup_retries')} repeated commands)")
     client = await api.RpcClient.connect(server.ws_url, "lossy")
     trials = []
     try:
@@ -311,7 +381,7 @@ async def lossy_link_grasps(args, children: Children, figures: dict, tmp: pathli
             op = t["operating_state_after"]
             expect(t["outcome"] in ("grasped", "missed", "aborted"),
                    f"grasp {i + 1} ended {t['outcome']} ({t['state']}, {t['reason']}): not grasped "
-                   "and not a safe hold")
+                   f"and not a safe hold; arm {op}; firmware_sim: {sim.stderr_tail(5)}")
             expect(op["state"] == "ENABLED" and op["is_homed"] and not t["robot_stale_after"],
                    f"grasp {i + 1}: the arm is not ENABLED, homed and fresh afterwards: {op}")
             if outage > 0:
@@ -332,6 +402,7 @@ async def lossy_link_grasps(args, children: Children, figures: dict, tmp: pathli
         "loss": {"drop": loss, "duplicate": loss, "reorder": loss, "both_directions": True},
         "grasps": len(trials), "grasped": grasped, "held": len(trials) - grasped,
         "trials": trials, "controller_link_counters": link, "run_ready_s": round(ready_s, 2),
+        "bringup_s": server.info.get("bringup_s"),
         "firmware_sim": {k: s.get(k) for k in (
             "injected_drops", "injected_duplicates", "injected_reorders", "injected_command_drops",
             "injected_command_duplicates", "injected_command_reorders", "commands_applied",
@@ -358,10 +429,9 @@ async def bringup_over_lossy_commands(args, children: Children, figures: dict,
     probability 0.3 · 0.3 = 9 %; and none of 3 starts needs a repeat with probability < 0.1 %)."""
     starts = []
     for attempt in range(3):
-        port = free_udp_port()
-        sim = children.add(FirmwareSim(args.firmware_sim, port, [
+        sim = children.add(FirmwareSim(args.firmware_sim, tmp, args.config_dir, [
             "--seed", str(5 + attempt), "--command-drop", "0.7", "--drop", "0.2"]))
-        config = write_dvrk_config(tmp, args.config_dir, port)
+        config = sim.dvrk_config(tmp, args.config_dir)
         try:
             server, ready_s = await start_server(args, children, config)
         except api.ServerError as e:
@@ -372,9 +442,11 @@ async def bringup_over_lossy_commands(args, children: Children, figures: dict,
         await asyncio.to_thread(sim.stop)
         op = status["operating_state"]
         retries = server.info.get("bringup_retries")
-        starts.append({"ready_s": round(ready_s, 2), "bringup_retries": retries,
+        starts.append({"ready_s": round(ready_s, 2), "bringup_s": server.info.get("bringup_s"),
+                       "bringup_retries": retries,
                        "command_drops": sim.summary.get("injected_command_drops")})
-        note(f"start {attempt + 1}: ready after {ready_s:.2f} s, arm {op['state']} homed "
+        note(f"start {attempt + 1}: ready after {ready_s:.2f} s (bring-up "
+             f"{server.info.get('bringup_s', float('nan')):.2f} s), arm {op['state']} homed "
              f"{op['is_homed']}; enable/home repeated {retries} times; firmware_sim dropped "
              f"{sim.summary.get('injected_command_drops')} commands")
         expect(op["state"] == "ENABLED" and op["is_homed"], f"start {attempt + 1}: arm {op}")
@@ -386,9 +458,8 @@ async def bringup_over_lossy_commands(args, children: Children, figures: dict,
 
 
 async def kill9_mid_grasp(args, children: Children, figures: dict, tmp: pathlib.Path) -> None:
-    port = free_udp_port()
-    sim = children.add(FirmwareSim(args.firmware_sim, port, ["--seed", "3"]))
-    config = write_dvrk_config(tmp, args.config_dir, port)
+    sim = children.add(FirmwareSim(args.firmware_sim, tmp, args.config_dir, ["--seed", "3"]))
+    config = sim.dvrk_config(tmp, args.config_dir)
     server, _ = await start_server(args, children, config)
     client = await api.RpcClient.connect(server.ws_url, "kill9")
     try:
@@ -403,7 +474,7 @@ async def kill9_mid_grasp(args, children: Children, figures: dict, tmp: pathlib.
     t_kill = time.monotonic()
     expect(sim.alive(), "firmware_sim died with the controller")
 
-    probe = ArmProbe(port)
+    probe = ArmProbe(sim.arm_port)
     try:
         await asyncio.to_thread(probe.collect, args.observe_s)
     finally:
@@ -491,13 +562,12 @@ async def restart_on_faulted_arm(args, children: Children, figures: dict,
     """The arm faults while no controller runs (here: a probe's servo_jp jump trips the
     tracking-error limit). A (re)started `needlepick` must report the FAULT and leave it: no
     enable, no homing, no motion, the task IDLE and start_grasp refused."""
-    port = free_udp_port()
-    sim = children.add(FirmwareSim(args.firmware_sim, port, ["--seed", "4"]))
-    config = write_dvrk_config(tmp, args.config_dir, port)
+    sim = children.add(FirmwareSim(args.firmware_sim, tmp, args.config_dir, ["--seed", "4"]))
+    config = sim.dvrk_config(tmp, args.config_dir)
     server, _ = await start_server(args, children, config)
     server.proc.kill()
     await asyncio.to_thread(server.proc.wait, 10)
-    probe = ArmProbe(port)
+    probe = ArmProbe(sim.arm_port)
     try:
         await asyncio.to_thread(probe.collect, 0.5)
         expect(len(probe.items["measured_js"]) > 0, "no measured_js from firmware_sim")

@@ -51,6 +51,10 @@ inline RobotState ready_state(const JointPositions& q, Timestamp now) {
   s.setpoint_js.position = q;
   s.jaw_measured_js.position_rad = 0.0;
   s.jaw_setpoint_js.position_rad = 0.0;
+  s.measured_js.valid = true;
+  s.setpoint_js.valid = true;
+  s.jaw_measured_js.valid = true;
+  s.jaw_setpoint_js.valid = true;
   s.last_update = now;
   s.stale = false;
   return s;

@@ -64,6 +64,33 @@ PerceptionOutput tracked_needle(const Pose& X_EN, Timestamp stamp) {
 
 }  // namespace
 
+TEST_CASE("joint stage: a setpoint_js never received is not servoed to, the measured joints are",
+          "[control][joint]") {
+  JointController jc(psm_model(), JointControlConfig{});
+  RecordingRobotIo io;
+  const Timestamp t = from_seconds(1.0);
+  RobotState s = ready_state(kStart, t);
+  s.setpoint_js = JointState{};  // never received: zeros, not valid
+  s.jaw_setpoint_js = JawState{};
+  s.jaw_measured_js.position_rad = 0.4;
+  const JointControlTick tick = jc.step(t, s, io);
+  CHECK(tick.mode == JointControlMode::kHolding);
+  REQUIRE(io.servo.size() == 1);
+  CHECK(io.servo.back() == kStart);
+  CHECK(tick.jaw_setpoint_rad == Approx(0.4));
+
+  // An invalid measured_js or a link problem: nothing is commanded at all.
+  JointController jc2(psm_model(), JointControlConfig{});
+  RecordingRobotIo io2;
+  s = ready_state(kStart, t);
+  s.measured_js.valid = false;
+  CHECK(jc2.step(t, s, io2).mode == JointControlMode::kIdle);
+  s = ready_state(kStart, t);
+  s.link_problem = "the arm streamer does not send setpoint_js";
+  CHECK(jc2.step(t, s, io2).mode == JointControlMode::kIdle);
+  CHECK(io2.servo.empty());
+}
+
 TEST_CASE("joint stage: idle when the robot is not ready, holds without a usable target",
           "[control][joint]") {
   JointController jc(psm_model(), JointControlConfig{});

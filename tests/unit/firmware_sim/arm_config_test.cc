@@ -98,7 +98,7 @@ TEST_CASE("Bad firmware_sim files are refused naming the file and the field",
     CHECK_THAT(error_of(doc), Catch::StartsWith("/arm/axes/6/stiffness | "));
   }
   SECTION("axes out of order") {
-    doc["arm"]["axes"][1]["name"] = "outer_yaw";
+    doc["arm"]["axes"][1]["name"] = "yaw";
     CHECK_THAT(error_of(doc), Catch::StartsWith("/arm/axes/1/name | "));
   }
   SECTION("six axes") {

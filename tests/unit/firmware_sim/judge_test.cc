@@ -43,8 +43,8 @@ TEST_CASE("The judge counts goals outside the limits", "[firmware_sim][judge]") 
   REQUIRE(r.events.size() == 2);
   CHECK(r.events[0].stamp == Timestamp{3});
   CHECK(r.events[0].index == 1);
-  CHECK_THAT(r.events[0].detail, Catch::Contains("servo_jp outer_pitch goal 0.93"));
-  CHECK_THAT(r.events[1].detail, Catch::Contains("move_jp outer_insertion"));
+  CHECK_THAT(r.events[0].detail, Catch::Contains("servo_jp pitch goal 0.93"));
+  CHECK_THAT(r.events[1].detail, Catch::Contains("move_jp insertion"));
 }
 
 TEST_CASE("The judge counts setpoint steps faster than the velocity limits",
@@ -62,7 +62,7 @@ TEST_CASE("The judge counts setpoint steps faster than the velocity limits",
   CHECK(judge.count(JudgeEventKind::kVelocityLimit) == 1);
   judge.judge_setpoint_step(Timestamp{0}, "servo_jp", 2, 0.01, 1.0);
   CHECK(judge.count(JudgeEventKind::kVelocityLimit) == 2);
-  CHECK_THAT(judge.report().events.back().detail, Catch::Contains("outer_insertion"));
+  CHECK_THAT(judge.report().events.back().detail, Catch::Contains("insertion"));
 }
 
 TEST_CASE("The judge counts entries into forbidden half-spaces", "[firmware_sim][judge]") {

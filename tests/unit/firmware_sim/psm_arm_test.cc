@@ -249,13 +249,13 @@ TEST_CASE("Goals outside the joint limits are clamped with a warning",
     REQUIRE(arm.servo_jp(JointPositions{0.0, 0.95, 0.05, 0.0, 0.0, 0.0}));
     CHECK(arm.setpoint_js().position[1] == 0.925025);
     CHECK(arm.limit_warning_count() == 1);
-    CHECK_THAT(arm.last_warning(), Catch::Contains("servo_jp") && Catch::Contains("outer_pitch"));
+    CHECK_THAT(arm.last_warning(), Catch::Contains("servo_jp") && Catch::Contains("pitch"));
     CHECK(arm.judge().count(JudgeEventKind::kOutOfLimits) == 1);
   }
   SECTION("move_jp") {
     REQUIRE(arm.move_jp(JointPositions{0.0, 0.9, 0.3, 0.0, 0.0, 0.0}));
     CHECK(arm.limit_warning_count() == 1);
-    CHECK_THAT(arm.last_warning(), Catch::Contains("outer_insertion"));
+    CHECK_THAT(arm.last_warning(), Catch::Contains("insertion"));
     run_until(
         arm, [](const SimulatedPsm& a) { return !a.is_busy(); }, 5.0);
     CHECK(arm.setpoint_js().position[kInsertionJoint] == 0.24);
@@ -283,7 +283,7 @@ TEST_CASE("A tracking-error fault turns the PID off and names the joint",
         arm, [](const SimulatedPsm& a) { return a.phase() == ArmPhase::kFault; }, 3.0);
     // The move needs sqrt(0.5·2/(π/2)) ≈ 0.8 s to get 0.5 rad ahead of the jammed joint.
     CHECK(t == Approx(std::sqrt(2.0 * 0.5 / (std::numbers::pi / 2))).margin(0.01));
-    CHECK_THAT(arm.fault_reason(), Catch::StartsWith("tracking error on outer_yaw"));
+    CHECK_THAT(arm.fault_reason(), Catch::StartsWith("tracking error on yaw"));
     CHECK(arm.judge().count(JudgeEventKind::kTrackingFault) == 1);
     CHECK(arm.judge().report().events.back().index == 0);
   }
@@ -293,7 +293,7 @@ TEST_CASE("A tracking-error fault turns the PID off and names the joint",
     REQUIRE(arm.servo_jp(q));
     run(arm, 0.002);
     CHECK(arm.phase() == ArmPhase::kFault);
-    CHECK_THAT(arm.fault_reason(), Catch::StartsWith("tracking error on outer_insertion"));
+    CHECK_THAT(arm.fault_reason(), Catch::StartsWith("tracking error on insertion"));
     CHECK(arm.judge().count(JudgeEventKind::kVelocityLimit) == 1);
     CHECK(arm.judge().count(JudgeEventKind::kTrackingFault) == 1);
   }
@@ -476,7 +476,7 @@ TEST_CASE("The power and homing state machine", "[firmware_sim][arm][state]") {
     SECTION("disable") {
       REQUIRE(arm.state_command(StateCommand::kDisable));
       CHECK(arm.phase() == ArmPhase::kDisabled);
-      CHECK(arm.operating_state().sub_state.empty());
+      CHECK(arm.operating_state().sub_state == "DISABLED");
     }
     SECTION("enable") {
       REQUIRE(arm.state_command(StateCommand::kEnable));

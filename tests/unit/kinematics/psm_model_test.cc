@@ -186,13 +186,13 @@ TEST_CASE("IK refuses unreachable and unsafe goals with a reason", "[kinematics]
     const auto r = model().inverse(X, seed);
     REQUIRE_FALSE(r.is_ok());
     CHECK(r.status().code() == StatusCode::kUnreachable);
-    CHECK_THAT(r.status().message(), Catch::Contains("outer_pitch"));
+    CHECK_THAT(r.status().message(), Catch::Contains("pitch"));
   }
   SECTION("wrist pitch beyond its limit") {
     const Pose X = model().forward(JointPositions{0.0, 0.0, 0.12, 0.0, 1.5, 0.0});
     const auto r = model().inverse(X, seed);
     REQUIRE_FALSE(r.is_ok());
-    CHECK_THAT(r.status().message(), Catch::Contains("outer_wrist_pitch"));
+    CHECK_THAT(r.status().message(), Catch::Contains("wrist_pitch"));
   }
   SECTION("insertion too shallow for the RCM rule") {
     const Pose X = model().forward(JointPositions{0.1, 0.1, 0.03, 0.0, 0.0, 0.0});
@@ -211,7 +211,7 @@ TEST_CASE("IK refuses unreachable and unsafe goals with a reason", "[kinematics]
     const Pose X = model().forward(JointPositions{0.0, 0.0, 0.30, 0.0, 0.0, 0.0});
     const auto r = model().inverse(X, seed);
     REQUIRE_FALSE(r.is_ok());
-    CHECK_THAT(r.status().message(), Catch::Contains("outer_insertion"));
+    CHECK_THAT(r.status().message(), Catch::Contains("insertion"));
   }
   SECTION("not a rigid transform") {
     Pose X = model().forward(seed);
@@ -231,7 +231,7 @@ TEST_CASE("IK refuses unreachable and unsafe goals with a reason", "[kinematics]
 TEST_CASE("Limits checks name the joint", "[kinematics]") {
   const Status st = model().check_limits(JointPositions{0.0, 0.0, 0.5, 0.0, 0.0, 0.0});
   CHECK(st.code() == StatusCode::kUnreachable);
-  CHECK_THAT(st.message(), Catch::Contains("outer_insertion"));
+  CHECK_THAT(st.message(), Catch::Contains("insertion"));
   CHECK(model().check_limits(JointPositions{0.0, 0.0, 0.1, 0.0, 0.0, 0.0}).is_ok());
   const Status nan = model().check_limits(JointPositions{0.0, std::nan(""), 0.1, 0.0, 0.0, 0.0});
   CHECK(nan.code() == StatusCode::kInvalidArgument);

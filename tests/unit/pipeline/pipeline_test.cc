@@ -8,8 +8,17 @@
 #include "app/run_command.h"
 #include "app/system_config.h"
 #include "control/task_config.h"
+#include "firmware_sim/udp_streamer.h"
+#include "robot_io/dvrk_robot_io.h"
+#include "robot_io/sim_robot_io.h"
 #include "support/allocation_counter.h"
 #include "vision/vision_config.h"
+
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wnull-dereference"  // g++ 12 false positive inside Asio
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/udp.hpp>
+#pragma GCC diagnostic pop
 
 using namespace needlepick;
 using namespace std::chrono_literals;
@@ -28,21 +37,23 @@ namespace {
 
 struct AllocationWindow {
   // Ticks [from, to) of the control thread are counted.
-  std::uint64_t from = 1500, to = 0;
+  std::atomic<std::uint64_t> from{1500}, to{0};
   std::atomic<std::size_t> at_from{0}, at_to{0};
   std::atomic<bool> done{false};
 };
 
-std::unique_ptr<pipeline::RealtimeRunner> make(AllocationWindow* window) {
-  const app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+std::unique_ptr<pipeline::RealtimeRunner> make(AllocationWindow* window,
+                                               const app::SystemConfig* config = nullptr) {
+  const app::SystemConfig cfg =
+      config != nullptr ? *config : app::load_system_config(app::default_system_config_path());
   pipeline::PipelineConfig pc;
   // SCHED_FIFO when permitted (it falls back with a warning): a 1 kHz loop on a shared 2-core
   // machine otherwise misses the simulated dVRK's 30 ms watchdog now and then.
   pc.control_realtime.fifo_priority = 50;
   if (window != nullptr) {
     pc.on_control_tick = [window](std::uint64_t tick) {
-      if (tick == window->from) window->at_from = testing::thread_allocation_count();
-      if (tick == window->to) {
+      if (tick == window->from.load()) window->at_from = testing::thread_allocation_count();
+      if (tick == window->to.load()) {
         window->at_to = testing::thread_allocation_count();
         window->done = true;
       }
@@ -175,5 +186,117 @@ TEST_CASE("pipeline: abort holds, and stop without a grasp is clean", "[pipeline
   const JointPositions b = runner->robot().setpoint;
   CHECK((a.vector() - b.vector()).norm() < 1e-9);
   CHECK(runner->robot().state == OperatingState::kEnabled);
+  runner->stop();
+}
+
+namespace {
+
+std::uint16_t free_udp_port() {
+  boost::asio::io_context io;
+  boost::asio::ip::udp::socket s(
+      io, boost::asio::ip::udp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0));
+  return s.local_endpoint().port();
+}
+
+}  // namespace
+
+TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend over loopback",
+          "[pipeline][threaded][dvrk]") {
+  // The simulated arm behind the sawSocketStreamer emulation, stepped at 1 kHz on the steady
+  // clock by a thread of the test (as firmware_sim does), and needlepick's dvrk backend bound to
+  // the ports the emulation sends to.
+  SimRobotIoConfig sim_cfg;
+  sim_cfg.config_file = default_firmware_sim_config_path();
+  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
+  REQUIRE(arm->configure().is_ok());
+  REQUIRE(arm->activate().is_ok());
+  const std::uint16_t arm_port = free_udp_port();
+  const std::uint16_t system_port = free_udp_port();
+  UdpStreamerConfig streamer_cfg;
+  streamer_cfg.arm = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                          "config/dvrk/streamer-PSM1.json");
+  streamer_cfg.arm.port = arm_port;
+  streamer_cfg.system = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                             "config/dvrk/streamer-system.json");
+  streamer_cfg.system->port = system_port;
+  UdpStreamer streamer(*arm, streamer_cfg);
+  REQUIRE(streamer.open().is_ok());
+  std::atomic<bool> stop{false};
+  std::thread robot_thread([&] {
+    const SteadyClock clock;
+    Timestamp sim_now{0};
+    while (!stop.load()) {
+      const Timestamp now = clock.now();
+      // Catch up at most 50 ms at once, as firmware_sim (a stall must not trip the watchdog).
+      if (now - sim_now > 50ms) sim_now = now - 50ms;
+      while (sim_now < now) {
+        sim_now += 1ms;
+        (void)streamer.step(sim_now);
+      }
+      std::this_thread::sleep_for(1ms);
+    }
+  });
+
+  app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  cfg.robot_io.backend = "dvrk";
+  cfg.robot_io.dvrk.arm_listen = "127.0.0.1:" + std::to_string(arm_port);
+  cfg.robot_io.dvrk.system_listen = "127.0.0.1:" + std::to_string(system_port);
+  cfg.robot_io.dvrk.stale_after = 200ms;  // a loaded 2-core machine; not what is tested
+  AllocationWindow window;
+  window.from = std::numeric_limits<std::uint64_t>::max();
+  window.to = std::numeric_limits<std::uint64_t>::max();
+  std::unique_ptr<pipeline::RealtimeRunner> runner = make(&window, &cfg);
+  runner->start();
+  const bool up = wait_until(
+      *runner,
+      [&] {
+        const pipeline::RobotSnapshot& r = runner->robot();
+        return !r.stale && r.state == OperatingState::kEnabled && r.is_homed && !r.is_busy;
+      },
+      30s);
+  INFO("link problem: " << runner->robot().link_problem.data());
+  REQUIRE(up);
+  CHECK(runner->backend() == "dvrk");
+  // Count 2000 ticks of the steady state, a second or more after bring-up: holding, servo_jp
+  // at 100 Hz, the I/O thread decoding the stream.
+  {
+    // The control thread's tick counter is published with its timing every 100 ticks: start
+    // the window at least 1000 ticks after the present one.
+    const std::uint64_t iterations =
+        runner->timing().threads[static_cast<std::size_t>(pipeline::ThreadId::kControl)].iterations;
+    const std::uint64_t from = (iterations / 1000 + 2) * 1000;
+    window.to = from + 2000;
+    window.from = from;
+  }
+  REQUIRE(wait_until(
+      *runner, [&] { return window.done.load(); }, 30s));
+  CHECK(window.at_to.load() - window.at_from.load() == 0);
+  const pipeline::RobotSnapshot r = runner->robot();
+  CHECK_FALSE(r.stale);
+  CHECK(r.link.messages_received > 0);
+  runner->stop();
+  stop = true;
+  robot_thread.join();
+  CHECK(streamer.counters().servo_jp_executed > 0);
+  CHECK(streamer.counters().commands_refused == 0);
+}
+
+TEST_CASE("pipeline: enable and home without a system streamer are refused with what to do",
+          "[pipeline][threaded][dvrk]") {
+  app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  cfg.robot_io.backend = "dvrk";
+  cfg.robot_io.dvrk.arm_listen = "127.0.0.1:" + std::to_string(free_udp_port());
+  cfg.robot_io.dvrk.system_listen.clear();
+  std::unique_ptr<pipeline::RealtimeRunner> runner = make(nullptr, &cfg);
+  runner->start();
+  for (const auto kind : {pipeline::CommandKind::kEnable, pipeline::CommandKind::kHome}) {
+    REQUIRE(runner->post({7, kind}));
+    std::optional<pipeline::CommandReply> reply;
+    REQUIRE(wait_until(
+        *runner, [&] { return (reply = runner->poll_reply()).has_value(); }, 5s));
+    CHECK(reply->status.code() == StatusCode::kFailedPrecondition);  // JSON-RPC −32002
+    CHECK_THAT(reply->status.message(), Catch::Contains("dVRK console"));
+  }
+  CHECK(runner->robot().stale);  // nothing streams here: the arm was never heard
   runner->stop();
 }

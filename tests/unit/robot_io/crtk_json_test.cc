@@ -73,7 +73,8 @@ TEST_CASE("joint state items round trip exactly", "[crtk_json]") {
   CHECK_THAT(datagram,
              Contains(kind == StateKind::kMeasured ? "\"measured_js\"" : "\"setpoint_js\""));
   CHECK_THAT(datagram, Contains("\"AutomaticTimestamp\":true"));
-  CHECK_THAT(datagram, Contains("\"outer_insertion\""));
+  CHECK_THAT(datagram,
+             Contains(R"("Name":["yaw","pitch","insertion","roll","wrist_pitch","wrist_yaw"])"));
   const auto back = decoded_as<JointStateItem>(decode_robot_item(datagram));
   CHECK(back.kind == kind);
   CHECK(back.value.position == item.value.position);
@@ -86,17 +87,20 @@ TEST_CASE("joint state items round trip exactly", "[crtk_json]") {
 TEST_CASE("Cartesian items round trip exactly", "[crtk_json]") {
   std::mt19937_64 rng(GENERATE(5u, 6u, 7u));
   const StateKind kind = GENERATE(StateKind::kMeasured, StateKind::kSetpoint);
+  const bool local = GENERATE(true, false);
   CartesianItem item;
   item.kind = kind;
+  item.local = local;
   item.value.X_RK = random_pose(rng);
   item.value.stamp = Timestamp{3'600'000'000'123};
   item.value.valid = true;
 
   const std::string datagram = encoded(item);
-  CHECK_THAT(datagram,
-             Contains(kind == StateKind::kMeasured ? "\"measured_cp\"" : "\"setpoint_cp\""));
+  const std::string name = kind == StateKind::kMeasured ? "measured_cp" : "setpoint_cp";
+  CHECK_THAT(datagram, Contains("{\"" + std::string(local ? "local/" : "") + name + "\""));
   const auto back = decoded_as<CartesianItem>(decode_robot_item(datagram));
   CHECK(back.kind == kind);
+  CHECK(back.local == local);
   CHECK(back.value.X_RK.matrix() == item.value.X_RK.matrix());
   CHECK(back.value.stamp == item.value.stamp);
   CHECK(back.value.valid);
@@ -284,8 +288,9 @@ TEST_CASE("hostile robot datagrams are rejected without throwing", "[crtk_json][
       {"missing Position", js(tail)},
       {"missing Timestamp", js(pos6 + R"(,"Valid":true)")},
       {"missing Valid", js(pos6 + R"(,"Timestamp":1.5)")},
-      {"5 positions", js(R"("Position":[0,0,0,0,0],)" + tail)},
-      {"7 positions", js(R"("Position":[0,0,0,0,0,0,0],)" + tail)},
+      {"no positions", js(R"("Position":[],)" + tail)},
+      {"17 positions", js(R"("Position":[0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0],)" + tail)},
+      {"velocity of another length", js(R"("Position":[0,0,0,0,0,0],"Velocity":[0,0],)" + tail)},
       {"5 velocities", js(pos6 + R"(,"Velocity":[0,0,0,0,0],)" + tail)},
       {"7 efforts", js(pos6 + R"(,"Effort":[0,0,0,0,0,0,0],)" + tail)},
       {"5 names", js(R"("Name":["a","b","c","d","e"],)" + pos6 + "," + tail)},
@@ -342,6 +347,65 @@ TEST_CASE("hostile robot datagrams are rejected without throwing", "[crtk_json][
   }
 }
 
+TEST_CASE("joint states of other tools decode with their count and are not valid", "[crtk_json]") {
+  // dVRK 2.x before the tool is engaged: the 7 controller joints.
+  const Result<RobotItem> seven = decode_robot_item(
+      R"({"measured_js":{"Name":["yaw","pitch","insertion","disc_1","disc_2","disc_3","disc_4"],)"
+      R"("Position":[0,0,0.1,0,0,0,0],"Velocity":null,"Effort":null,"Timestamp":1.5,"Valid":true}})"
+      "\n");
+  REQUIRE(seven.is_ok());
+  const auto& js7 = std::get<JointStateItem>(*seven);
+  CHECK(js7.joint_count == 7);
+  CHECK_FALSE(js7.names_known);
+  CHECK_FALSE(js7.value.valid);
+  CHECK(js7.value.position == JointPositions{});
+  // Six joints of the 2.x PSM, upstream's own shape (keys sorted, trailing newline).
+  const Result<RobotItem> six = decode_robot_item(
+      R"({"measured_js":{"AutomaticTimestamp":true,"Effort":null,"Name":["yaw","pitch",)"
+      R"("insertion","roll","wrist_pitch","wrist_yaw"],"Position":[0.1,0,0.1,0,0,0],)"
+      R"("Timestamp":19.69,"Valid":true,"Velocity":null}})"
+      "\n");
+  REQUIRE(six.is_ok());
+  const auto& js6 = std::get<JointStateItem>(*six);
+  CHECK(js6.joint_count == 6);
+  CHECK(js6.names_known);
+  CHECK(js6.value.valid);
+  CHECK(js6.value.position[0] == 0.1);
+  // 1.x names: six joints, but not the names we drive.
+  const Result<RobotItem> old = decode_robot_item(
+      R"({"measured_js":{"Name":["outer_yaw","outer_pitch","outer_insertion","outer_roll",)"
+      R"("outer_wrist_pitch","outer_wrist_yaw"],"Position":[0,0,0.1,0,0,0],"Timestamp":1,)"
+      R"("Valid":true}})");
+  REQUIRE(old.is_ok());
+  CHECK_FALSE(std::get<JointStateItem>(*old).names_known);
+  // UNDEFINED and an unstamped event.
+  const Result<RobotItem> op = decode_robot_item(
+      R"({"operating_state":{"AutomaticTimestamp":true,"IsBusy":false,"IsHomed":false,)"
+      R"("State":"UNDEFINED","SubState":"","Timestamp":0,"Valid":true}})");
+  REQUIRE(op.is_ok());
+  CHECK(std::get<OperatingStateItem>(*op).value.state == OperatingState::kUndefined);
+  CHECK_FALSE(std::get<OperatingStateItem>(*op).stamp.has_value());
+}
+
+TEST_CASE("void commands ignore their payload, system commands and item names decode",
+          "[crtk_json]") {
+  for (const char* d :
+       {R"({"hold":""})", R"({"hold":"now"})", R"({"hold":1})", R"({"hold":null})"}) {
+    INFO(d);
+    const Result<CommandItem> c = decode_command(d);
+    REQUIRE(c.is_ok());
+    CHECK(std::holds_alternative<Hold>(*c));
+  }
+  const Result<CommandItem> home = decode_command(R"({"home":""})");
+  REQUIRE(home.is_ok());
+  CHECK(std::get<SystemCommand>(*home).kind == SystemCommand::Kind::kHome);
+  CHECK(*encode_command(SystemCommand{SystemCommand::Kind::kPowerOn}) == R"({"power_on":""})");
+  CHECK(*encode_command(SystemCommand{SystemCommand::Kind::kPowerOff}) == R"({"power_off":""})");
+  CHECK(*decode_item_name("{\"calibration_mode\":null}\n") == "calibration_mode");
+  CHECK_FALSE(decode_item_name(R"({"a":1,"b":2})").is_ok());
+  CHECK_FALSE(decode_item_name("[]").is_ok());
+}
+
 TEST_CASE("every truncation of a valid datagram is rejected", "[crtk_json][hostile]") {
   const std::string full = GENERATE(kValidJs, kValidCp);
   REQUIRE(decode_robot_item(full).is_ok());
@@ -357,7 +421,7 @@ TEST_CASE("size and depth caps", "[crtk_json][hostile]") {
     d.insert(1, kMaxDatagramBytes - d.size(), ' ');
     REQUIRE(d.size() == kMaxDatagramBytes);
     CHECK(decode_robot_item(d).is_ok());
-    d.insert(1, " ");
+    d.insert(1, 1, ' ');  // insert(pos, const char*) trips GCC 12's -Wrestrict at -O3
     REQUIRE(d.size() == 1023);
     const Result<RobotItem> r = decode_robot_item(d);
     CHECK_FALSE(r.is_ok());
@@ -406,8 +470,6 @@ TEST_CASE("hostile command datagrams are rejected without throwing", "[crtk_json
       {"jaw empty goal", R"({"jaw/servo_jp":{"Goal":[]}})"},
       {"jaw goal scalar", R"({"jaw/servo_jp":{"Goal":0.1}})"},
       {"jaw overflow", R"({"jaw/servo_jp":{"Goal":[1e999]}})"},
-      {"hold with payload", R"({"hold":"now"})"},
-      {"hold with number", R"({"hold":1})"},
       {"state command unknown", R"({"state_command":"explode"})"},
       {"state command upper case", R"({"state_command":"ENABLE"})"},
       {"state command number", R"({"state_command":1})"},

@@ -1,5 +1,8 @@
-// The dvrk backend against an in-test fake sawSocketStreamer on 127.0.0.1. Time is injected:
-// read(now)/write(now) get explicit timestamps, so staleness is tested without sleeping.
+// The dvrk backend against an in-test streamer that behaves as upstream's sawSocketStreamer: it
+// sends state datagrams to the client's bound port from a socket of its own (an ephemeral port)
+// and takes commands on that socket. Time is injected: read(now)/write(now) get explicit
+// timestamps, so staleness and the servo rate are tested without sleeping; the I/O thread is
+// waited for with generous wall-clock timeouts, never timed.
 #include "robot_io/dvrk_robot_io.h"
 
 #include <catch2/catch.hpp>
@@ -7,6 +10,8 @@
 #include <functional>
 #include <string>
 
+#include "control/joint_controller.h"
+#include "kinematics/psm_model.h"
 #include "udp_test_peer.h"
 
 namespace needlepick {
@@ -17,11 +22,22 @@ using crtk_json::StateKind;
 using testing::UdpTestPeer;
 
 constexpr Timestamp kT0 = 10s;
+const JointPositions kQ{0.05, -0.1, 0.08, 0.2, 0.3, -0.3};
 
-crtk_json::RobotItem measured_js(double stamp_s, double q0) {
+crtk_json::RobotItem measured_js(double stamp_s, double q0, bool valid = true) {
   crtk_json::JointStateItem item;
   item.kind = StateKind::kMeasured;
-  item.value.position = JointPositions{q0, -0.1, 0.08, 0.2, 0.3, -0.3};
+  item.value.position = kQ;
+  item.value.position[0] = q0;
+  item.value.stamp = from_seconds(stamp_s);
+  item.value.valid = valid;
+  return item;
+}
+
+crtk_json::RobotItem setpoint_js(double stamp_s, const JointPositions& q) {
+  crtk_json::JointStateItem item;
+  item.kind = StateKind::kSetpoint;
+  item.value.position = q;
   item.value.stamp = from_seconds(stamp_s);
   item.value.valid = true;
   return item;
@@ -29,375 +45,448 @@ crtk_json::RobotItem measured_js(double stamp_s, double q0) {
 
 crtk_json::RobotItem operating_state(OperatingState state, bool homed, double stamp_s) {
   crtk_json::OperatingStateItem item;
-  item.value = OperatingStateReport{state, homed, false, ""};
-  item.stamp = from_seconds(stamp_s);
+  item.value = OperatingStateReport{state, homed, false, homed ? "HOMED" : "ENABLED"};
+  if (stamp_s > 0) item.stamp = from_seconds(stamp_s);
   return item;
+}
+
+crtk_json::RobotItem local_cp(double stamp_s) {
+  crtk_json::CartesianItem cp;
+  cp.kind = StateKind::kMeasured;
+  cp.local = true;
+  cp.value.X_RK.translation() = Vector3(0.01, -0.02, -0.1);
+  cp.value.stamp = from_seconds(stamp_s);
+  cp.value.valid = true;
+  return cp;
+}
+
+crtk_json::RobotItem jaw(StateKind kind, double stamp_s) {
+  crtk_json::JawItem j;
+  j.kind = kind;
+  j.value = JawState{0.4, 0.0, 0.0, from_seconds(stamp_s), true};
+  return j;
 }
 
 std::string encode(const crtk_json::RobotItem& item) {
   Result<std::string> d = crtk_json::encode_robot_item(item);
   REQUIRE(d.is_ok());
-  return *d;
+  return *d + "\n";  // as upstream's Json::FastWriter
 }
 
-crtk_json::CommandItem decode(const std::optional<std::string>& datagram) {
-  REQUIRE(datagram.has_value());
-  Result<crtk_json::CommandItem> c = crtk_json::decode_command(*datagram);
-  INFO(*datagram);
+crtk_json::CommandItem decode(const std::string& datagram) {
+  Result<crtk_json::CommandItem> c = crtk_json::decode_command(datagram);
+  INFO(datagram);
   REQUIRE(c.is_ok());
   return *c;
 }
 
+DvrkRobotIoConfig loopback_config(bool with_system = false) {
+  DvrkRobotIoConfig cfg;
+  cfg.arm_listen = "127.0.0.1:0";  // any free port; the test streams to arm_port()
+  cfg.streamer_host = "127.0.0.1";
+  if (with_system) cfg.system_listen = "127.0.0.1:0";
+  cfg.stale_after = 50ms;
+  cfg.items_grace = 200ms;
+  return cfg;
+}
+
 struct Fixture {
-  UdpTestPeer robot;  // plays sawSocketStreamer
+  UdpTestPeer streamer;  // an ephemeral port, as the real streamer's unbound socket
   DvrkRobotIo client;
+  Timestamp now = kT0;
 
-  static DvrkRobotIoConfig config_for(std::uint16_t port) {
-    DvrkRobotIoConfig cfg;
-    cfg.host = "127.0.0.1";
-    cfg.port = port;
-    cfg.stale_after = 50ms;
-    return cfg;
-  }
-
-  Fixture() : client(config_for(robot.port())) {}
-
-  void start() {
+  explicit Fixture(DvrkRobotIoConfig cfg = loopback_config()) : client(std::move(cfg)) {
     REQUIRE(client.configure().is_ok());
     REQUIRE(client.activate().is_ok());
-    const std::optional<std::string> hello = robot.receive();
-    REQUIRE(hello.has_value());
-    CHECK(*hello == R"({"hold":""})");
-    CHECK(robot.last_sender().port() == client.local_port());
+    REQUIRE(client.arm_port() != 0);
   }
 
-  void stream(const crtk_json::RobotItem& item) { robot.reply(encode(item)); }
+  void stream(const crtk_json::RobotItem& item) {
+    streamer.send_to(encode(item), client.arm_port());
+  }
 
-  // Reads at `now` until the client has seen `count` datagrams in total (wall timeout 2 s).
-  Status read_until_received(Timestamp now, std::uint64_t count) {
+  // Reads at `now` until `ok` holds (wall timeout 2 s).
+  Status read_until(const std::function<bool()>& ok) {
     Status last = client.read(now);
     const auto deadline = std::chrono::steady_clock::now() + 2s;
-    while (client.counters().messages_received + client.protocol_counters().foreign < count &&
-           std::chrono::steady_clock::now() < deadline) {
+    while (!ok() && std::chrono::steady_clock::now() < deadline) {
       std::this_thread::sleep_for(200us);
       last = client.read(now);
     }
-    REQUIRE(client.counters().messages_received + client.protocol_counters().foreign >= count);
+    REQUIRE(ok());
     return last;
   }
-
-  // Enabled, homed and fresh at kT0.
-  void start_enabled() {
-    start();
-    stream(operating_state(OperatingState::kEnabled, true, 1.0));
-    stream(measured_js(1.0, 0.0));
-    REQUIRE(read_until_received(kT0, 2).is_ok());
+  Status read_until_received(std::uint64_t count) {
+    return read_until([&] {
+      return client.counters().messages_received + client.protocol_counters().foreign +
+                 client.counters().messages_rejected >=
+             count;
+    });
   }
+
+  // Every item needlepick needs, once, at robot time `t`: fresh, talking, ENABLED and homed.
+  void stream_all(double t, OperatingState state = OperatingState::kEnabled, bool homed = true) {
+    const std::uint64_t before = client.counters().messages_received;
+    stream(operating_state(state, homed, t));
+    stream(measured_js(t, 0.05));
+    stream(setpoint_js(t, kQ));
+    stream(local_cp(t));
+    stream(jaw(StateKind::kMeasured, t));
+    stream(jaw(StateKind::kSetpoint, t));
+    read_until_received(before + 6);
+  }
+
+  std::vector<std::string> commands() { return streamer.drain(100ms); }
 };
 
 }  // namespace
 
-TEST_CASE("dvrk: registers on activate and applies streamed state", "[dvrk]") {
+TEST_CASE("dvrk: state from an ephemeral-port streamer, commands back to that port", "[dvrk]") {
   Fixture f;
   CHECK(f.client.backend() == "dvrk");
-  f.start();
   CHECK(f.client.state().stale);
+  CHECK(f.client.read(f.now).code() == StatusCode::kStale);
+  CHECK(f.client.counters().stale_transitions == 0);
 
-  SECTION("before any state, read reports stale without counting a transition") {
-    const Status s = f.client.read(kT0);
-    CHECK(s.code() == StatusCode::kStale);
-    CHECK(f.client.counters().stale_transitions == 0);
+  f.stream_all(1.0);
+  CHECK(f.client.read(f.now).is_ok());
+  const RobotState& s = f.client.state();
+  CHECK_FALSE(s.stale);
+  CHECK(s.link_problem.empty());
+  CHECK(s.operating_state.state == OperatingState::kEnabled);
+  CHECK(s.operating_state.sub_state == "HOMED");
+  JointPositions expected = kQ;
+  expected[0] = 0.05;
+  CHECK(s.measured_js.position == expected);
+  CHECK(s.setpoint_js.valid);
+  CHECK(s.measured_cp.X_RK.translation().isApprox(Vector3(0.01, -0.02, -0.1)));
+  CHECK(s.jaw_measured_js.position_rad == 0.4);
+  CHECK(f.client.talking());
+
+  REQUIRE(f.client.servo_jp(kQ).is_ok());
+  REQUIRE(f.client.write(f.now).is_ok());
+  const std::optional<std::string> d = f.streamer.receive();
+  REQUIRE(d.has_value());
+  // Sent from the bound socket to the streamer's own (ephemeral) port.
+  CHECK(f.streamer.last_sender().port() == f.client.arm_port());
+  const crtk_json::CommandItem c = decode(*d);
+  const auto* servo = std::get_if<crtk_json::ServoJp>(&c);
+  REQUIRE(servo != nullptr);
+  CHECK(servo->goal == kQ);
+}
+
+TEST_CASE("dvrk: the first command is within one servo step of the measured joints", "[dvrk]") {
+  Fixture f;
+  f.stream_all(1.0);
+  REQUIRE(f.client.read(f.now).is_ok());
+  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  control::JointControlConfig jcfg;
+  control::JointController joints(model, jcfg);
+  control::JointTarget far;
+  far.q = kQ;
+  far.q[0] += 0.5;
+  far.q[2] += 0.05;
+  far.stamp = f.now;
+  far.reach_by = f.now + 100ms;
+  far.seq = 1;
+  joints.set_target(far);
+  f.now += 1ms;
+  (void)f.client.read(f.now);
+  joints.step(f.now, f.client.state(), f.client);
+  REQUIRE(f.client.write(f.now).is_ok());
+  const std::optional<std::string> d = f.streamer.receive();
+  REQUIRE(d.has_value());
+  const crtk_json::CommandItem c = decode(*d);
+  const auto* servo = std::get_if<crtk_json::ServoJp>(&c);
+  REQUIRE(servo != nullptr);
+  const JointPositions& measured = f.client.state().measured_js.position;
+  for (int i = 0; i < kPsmJointCount; ++i) {
+    INFO("joint " << i);
+    const double step = jcfg.max_velocity[static_cast<std::size_t>(i)] * 0.001;
+    CHECK(std::abs(servo->goal[i] - measured[i]) <= step + 1e-12);
   }
+}
 
-  SECTION("every item kind lands in state()") {
-    crtk_json::CartesianItem cp;
-    cp.kind = StateKind::kSetpoint;
-    cp.value.X_RK.translation() = Vector3(0.01, -0.02, -0.1);
-    cp.value.stamp = 2s;
-    cp.value.valid = true;
-    crtk_json::JawItem jaw;
-    jaw.value = JawState{0.4, 0.1, 0.01, 2s, true};
-    crtk_json::JointStateItem setpoint;
-    setpoint.kind = StateKind::kSetpoint;
-    setpoint.value.position = JointPositions{0.5, 0.4, 0.1, 0, 0, 0};
-    setpoint.value.stamp = 2s;
-    setpoint.value.valid = true;
+TEST_CASE("dvrk: no command of any kind before a valid measured_js and a known state", "[dvrk]") {
+  Fixture f;
+  SECTION("nothing heard: hold and state commands are refused, nothing is sent") {
+    CHECK(f.client.hold().code() == StatusCode::kUnavailable);
+    CHECK_FALSE(f.client.servo_jp(kQ).is_ok());
+    CHECK(f.client.write(f.now).is_ok());
+    CHECK(f.commands().empty());
+  }
+  SECTION("an operating state alone is not enough") {
+    f.stream(operating_state(OperatingState::kEnabled, true, 1.0));
+    f.read_until_received(1);
+    CHECK_FALSE(f.client.talking());
+    CHECK_FALSE(f.client.hold().is_ok());
+    CHECK(f.client.write(f.now).is_ok());
+    CHECK(f.commands().empty());
+  }
+  SECTION("measured_js with Valid false") {
+    f.stream(operating_state(OperatingState::kEnabled, true, 1.0));
+    f.stream(measured_js(1.0, 0.0, false));
+    f.read_until_received(2);
+    CHECK_FALSE(f.client.talking());
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("not valid"));
+    CHECK_FALSE(f.client.servo_jp(kQ).is_ok());
+    CHECK(f.commands().empty());
+  }
+  SECTION("measured_js without any operating state") {
+    f.stream(measured_js(1.0, 0.0));
+    f.read_until_received(1);
+    CHECK_FALSE(f.client.talking());
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("operating_state"));
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("read-commands"));
+    CHECK(f.client.hold().code() == StatusCode::kUnavailable);
+    CHECK(f.commands().empty());
+  }
+}
 
-    f.stream(measured_js(2.0, 0.25));
-    f.stream(setpoint);
-    f.stream(cp);
-    f.stream(jaw);
+TEST_CASE("dvrk: UNDEFINED, snake-like and unknown tools are not ready, with a reason", "[dvrk]") {
+  Fixture f;
+  SECTION("UNDEFINED") {
+    f.stream_all(1.0, OperatingState::kUndefined, false);
+    CHECK(f.client.read(f.now).code() == StatusCode::kFailedPrecondition);
+    CHECK(f.client.state().operating_state.state == OperatingState::kUndefined);
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("UNDEFINED"));
+    CHECK_FALSE(f.client.talking());
+  }
+  SECTION("an 8-joint tool") {
+    f.stream_all(1.0);
+    f.streamer.send_to(
+        R"({"measured_js":{"Name":["yaw","pitch","insertion","roll","a","b","c","d"],)"
+        R"("Position":[0,0,0.1,0,0,0,0,0],"Velocity":null,"Effort":null,"Timestamp":2.0,)"
+        R"("Valid":true,"AutomaticTimestamp":true}})"
+        "\n",
+        f.client.arm_port());
+    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("8 joints"));
+    CHECK_FALSE(f.client.talking());
+    CHECK(f.client.servo_jp(kQ).code() == StatusCode::kFailedPrecondition);
+  }
+  SECTION("the 7 controller joints before the tool is engaged") {
+    f.stream_all(1.0);
+    f.streamer.send_to(
+        R"({"measured_js":{"Name":["yaw","pitch","insertion","disc_1","disc_2","disc_3",)"
+        R"("disc_4"],"Position":[0,0,0.1,0,0,0,0],"Timestamp":2.0,"Valid":true}})",
+        f.client.arm_port());
+    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("7 joints"));
+  }
+  SECTION("six joints with other names") {
+    f.stream_all(1.0);
+    f.streamer.send_to(R"({"measured_js":{"Name":["outer_yaw","outer_pitch","outer_insertion",)"
+                       R"("outer_roll","outer_wrist_pitch","outer_wrist_yaw"],)"
+                       R"("Position":[0,0,0.1,0,0,0],"Timestamp":2.0,"Valid":true}})",
+                       f.client.arm_port());
+    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    CHECK_THAT(f.client.state().link_problem, Catch::Contains("unknown tool"));
+  }
+}
+
+TEST_CASE("dvrk: a streamer that lacks needed items is named with what to add", "[dvrk]") {
+  Fixture f;
+  // Upstream's PSM1 example: measured_js, jaw/measured_js, setpoint_cp, jaw/setpoint_js; the
+  // operating state as an event only (here: sent once, before we listened).
+  crtk_json::CartesianItem setpoint_cp;
+  setpoint_cp.kind = StateKind::kSetpoint;
+  setpoint_cp.local = false;
+  setpoint_cp.value.valid = true;
+  setpoint_cp.value.stamp = 1s;
+  f.stream(measured_js(1.0, 0.0));
+  f.stream(jaw(StateKind::kMeasured, 1.0));
+  f.stream(setpoint_cp);
+  f.stream(jaw(StateKind::kSetpoint, 1.0));
+  f.read_until_received(4);
+  CHECK_FALSE(f.client.talking());
+  f.now += 300ms;  // past items_grace
+  (void)f.client.read(f.now);
+  const std::string& p = f.client.state().link_problem;
+  CHECK_THAT(p, Catch::Contains("does not send setpoint_js, local/measured_cp, operating_state"));
+  CHECK_THAT(p, Catch::Contains(R"({"name": "setpoint_js", "type": "prmStateJoint"})"));
+  CHECK(f.client.write(f.now).is_ok());
+  CHECK(f.commands().empty());
+}
+
+TEST_CASE("dvrk: operating_state as an event on change or as a read command", "[dvrk]") {
+  Fixture f;
+  SECTION("an event without a timestamp, once") {
+    f.stream(operating_state(OperatingState::kDisabled, false, 0.0));
+    f.stream(measured_js(1.0, 0.0));
+    f.read_until_received(2);
+    CHECK(f.client.talking());
+    CHECK(f.client.state().operating_state.state == OperatingState::kDisabled);
+    f.stream(operating_state(OperatingState::kEnabled, false, 0.0));
+    f.read_until(
+        [&] { return f.client.state().operating_state.state == OperatingState::kEnabled; });
+    CHECK(f.client.protocol_counters().operating_state_repeats == 0);
+  }
+  SECTION("a read command repeats every period, and a reordered older one is ignored") {
     f.stream(operating_state(OperatingState::kEnabled, true, 2.0));
-    REQUIRE(f.read_until_received(kT0, 5).is_ok());
-
-    const RobotState& s = f.client.state();
-    CHECK_FALSE(s.stale);
-    CHECK(s.last_update == kT0);
-    CHECK(s.measured_js.position[0] == 0.25);
-    CHECK(s.measured_js.stamp == 2s);
-    CHECK(s.measured_js.valid);
-    CHECK(s.setpoint_js.position == setpoint.value.position);
-    CHECK(s.setpoint_cp.X_RK.translation() == cp.value.X_RK.translation());
-    CHECK(s.jaw_measured_js.position_rad == 0.4);
-    CHECK(s.operating_state.state == OperatingState::kEnabled);
-    CHECK(s.operating_state.is_homed);
-    CHECK(s.seq >= 1);
-    CHECK(f.client.counters().messages_received == 5);
-    CHECK(f.client.counters().messages_rejected == 0);
+    f.stream(operating_state(OperatingState::kEnabled, true, 2.01));
+    f.stream(operating_state(OperatingState::kDisabled, false, 1.99));
+    f.read_until_received(3);
+    CHECK(f.client.state().operating_state.state == OperatingState::kEnabled);
+    CHECK(f.client.counters().out_of_order == 1);
+    CHECK(f.client.protocol_counters().operating_state_repeats >= 1);
   }
 }
 
 TEST_CASE("dvrk: a silent robot goes stale after stale_after on the caller's clock", "[dvrk]") {
   Fixture f;
-  f.start();
-  f.stream(measured_js(1.0, 0.1));
-  REQUIRE(f.read_until_received(kT0, 1).is_ok());
-  CHECK_FALSE(f.client.state().stale);
-
-  CHECK(f.client.read(kT0 + 40ms).is_ok());
-  CHECK(f.client.read(kT0 + 50ms).is_ok());  // exactly the limit is still fresh
-  const Status late = f.client.read(kT0 + 51ms);
-  CHECK(late.code() == StatusCode::kStale);
+  f.stream_all(1.0);
+  REQUIRE(f.client.read(f.now).is_ok());
+  f.now += 40ms;
+  CHECK(f.client.read(f.now).is_ok());
+  f.now += 20ms;  // 60 ms of silence > 50 ms
+  CHECK(f.client.read(f.now).code() == StatusCode::kStale);
   CHECK(f.client.state().stale);
   CHECK(f.client.counters().stale_transitions == 1);
-  CHECK(f.client.read(kT0 + 200ms).code() == StatusCode::kStale);
-  CHECK(f.client.counters().stale_transitions == 1);  // one transition, however long
-
-  // The robot speaks again: fresh, and a second silence is a second transition.
-  f.stream(measured_js(1.2, 0.1));
-  CHECK(f.read_until_received(kT0 + 300ms, 2).is_ok());
-  CHECK_FALSE(f.client.state().stale);
-  CHECK(f.client.state().last_update == kT0 + 300ms);
-  CHECK(f.client.read(kT0 + 351ms).code() == StatusCode::kStale);
-  CHECK(f.client.counters().stale_transitions == 2);
-
-  SECTION("a duplicate of old state does not refresh a stale robot") {
-    f.stream(measured_js(1.2, 0.1));
-    CHECK(f.read_until_received(kT0 + 360ms, 3).code() == StatusCode::kStale);
-    CHECK(f.client.counters().duplicates == 1);
+  CHECK(f.client.servo_jp(kQ).code() == StatusCode::kStale);
+  SECTION("a duplicate of old state does not refresh it") {
+    f.stream(measured_js(1.0, 0.05));
+    f.read_until([&] { return f.client.counters().duplicates >= 1; });
+    CHECK(f.client.state().stale);
+  }
+  SECTION("new state does") {
+    f.stream(measured_js(1.1, 0.06));
+    f.read_until([&] { return !f.client.state().stale; });
+    CHECK(f.client.state().measured_js.position[0] == 0.06);
   }
 }
 
 TEST_CASE("dvrk: reordered and duplicated datagrams never move state backwards", "[dvrk]") {
   Fixture f;
-  f.start();
-  f.stream(measured_js(2.0, 0.2));
-  f.stream(measured_js(1.5, 0.15));  // overtaken on the way
-  f.stream(measured_js(2.0, 0.2));   // duplicated
-  f.stream(operating_state(OperatingState::kEnabled, true, 2.0));
-  f.stream(operating_state(OperatingState::kDisabled, false, 1.0));  // an older event, late
-  REQUIRE(f.read_until_received(kT0, 5).is_ok());
-
-  const RobotState& s = f.client.state();
-  CHECK(s.measured_js.stamp == 2s);
-  CHECK(s.measured_js.position[0] == 0.2);
-  CHECK(s.operating_state.state == OperatingState::kEnabled);
-  CHECK(f.client.counters().out_of_order == 2);
-  CHECK(f.client.counters().duplicates == 1);
-  CHECK(f.client.counters().messages_rejected == 0);
-
+  f.stream_all(1.0);
+  f.stream(measured_js(3.0, 0.3));
+  f.stream(measured_js(2.0, 0.2));  // late
+  f.stream(measured_js(3.0, 0.3));  // duplicate
+  f.read_until(
+      [&] { return f.client.counters().out_of_order >= 1 && f.client.counters().duplicates >= 1; });
+  CHECK(f.client.state().measured_js.position[0] == 0.3);
   SECTION("kinds are ordered independently") {
-    crtk_json::JointStateItem setpoint;
-    setpoint.kind = StateKind::kSetpoint;
-    setpoint.value.stamp = 1s;  // older than measured_js, but the first setpoint_js
-    setpoint.value.position[0] = 0.7;
-    f.stream(setpoint);
-    REQUIRE(f.read_until_received(kT0 + 1ms, 6).is_ok());
-    CHECK(f.client.state().setpoint_js.position[0] == 0.7);
-  }
-  SECTION("an operating_state without timestamp is applied as it comes") {
-    crtk_json::OperatingStateItem event;
-    event.value.state = OperatingState::kFault;
-    event.value.sub_state = "watchdog";
-    f.stream(event);
-    REQUIRE(f.read_until_received(kT0 + 1ms, 6).is_ok());
-    CHECK(f.client.state().operating_state.state == OperatingState::kFault);
-    CHECK(f.client.state().operating_state.sub_state == "watchdog");
+    f.stream(setpoint_js(2.5, kQ));
+    f.read_until([&] { return f.client.state().setpoint_js.stamp == from_seconds(2.5); });
   }
 }
 
-TEST_CASE("dvrk: robot timestamps may restart after a long silence", "[dvrk]") {
+TEST_CASE("dvrk: malformed datagrams and other hosts are dropped and change nothing", "[dvrk]") {
   Fixture f;
-  f.start();
-  f.stream(measured_js(500.0, 0.5));
-  REQUIRE(f.read_until_received(kT0, 1).is_ok());
-
-  // Within the silence window an older stamp is reordering, not a restart.
-  f.stream(measured_js(1.0, 0.01));
-  CHECK(f.read_until_received(kT0 + 500ms, 2).code() == StatusCode::kStale);
-  CHECK(f.client.state().measured_js.position[0] == 0.5);
-
-  // After kOrderingResetSilence the dVRK may have restarted with its clock at zero.
-  f.stream(measured_js(2.0, 0.02));
-  CHECK(f.read_until_received(kT0 + DvrkRobotIo::kOrderingResetSilence + 1ms, 3).is_ok());
-  CHECK(f.client.state().measured_js.position[0] == 0.02);
-  CHECK_FALSE(f.client.state().stale);
-}
-
-TEST_CASE("dvrk: malformed and foreign datagrams are rejected and change nothing", "[dvrk]") {
-  Fixture f;
-  f.start_enabled();
+  f.stream_all(1.0);
   const RobotState before = f.client.state();
-
-  f.robot.reply("not json");
-  f.robot.reply(R"({"measured_js":{"Position":[1,2,3],"Timestamp":5,"Valid":true}})");
-  f.robot.reply(R"({"measured_js":{"Position":[1,1e999,1,1,1,1],"Timestamp":5,"Valid":true}})");
-  f.robot.reply(std::string(2000, '['));
-  f.robot.reply(R"({"measured_cp":{"Position":{"Rotation":[[2,0,0],[0,1,0],[0,0,1]],)"
-                R"("Translation":[0,0,0]},"Timestamp":5,"Valid":true}})");
-  std::string padded = encode(measured_js(5.0, 0.9));
-  padded.insert(1, 1100, ' ');  // valid JSON, but too long for sawSocketStreamer
-  f.robot.reply(padded);
-  UdpTestPeer stranger;
-  stranger.send_to(encode(measured_js(6.0, 0.9)), f.client.local_port());
-
-  const Status s = f.read_until_received(kT0 + 10ms, 2 + 7);
-  CHECK(s.is_ok());  // still fresh from the last good state
-  CHECK(f.client.counters().messages_rejected == 7);
-  CHECK(f.client.protocol_counters().foreign == 1);
+  for (const char* garbage :
+       {"", "{", "[1,2]", R"({"measured_js":{"Position":[1,2,3]}})",
+        R"({"measured_js":{"Position":[0,0,0,0,0,"x"],"Timestamp":5,"Valid":true}})",
+        R"({"operating_state":{"State":"MAYBE","IsHomed":true,"IsBusy":false}})"}) {
+    f.streamer.send_to(garbage, f.client.arm_port());
+  }
+  f.read_until([&] { return f.client.counters().messages_rejected >= 6; });
+  UdpTestPeer stranger("127.0.0.2", 0);  // loopback, but another host address
+  stranger.send_to(encode(measured_js(9.0, 0.9)), f.client.arm_port());
+  f.read_until([&] { return f.client.protocol_counters().foreign >= 1; });
+  CHECK(f.client.state().measured_js.position == before.measured_js.position);
   CHECK_FALSE(f.client.last_rejection().empty());
-  const RobotState& after = f.client.state();
-  CHECK(after.measured_js.position == before.measured_js.position);
-  CHECK(after.measured_js.stamp == before.measured_js.stamp);
-  CHECK(after.measured_cp.X_RK.matrix() == before.measured_cp.X_RK.matrix());
-  CHECK(after.seq == before.seq);
+  // Commands still go to the streamer, never to the stranger.
+  REQUIRE(f.client.hold().is_ok());
+  REQUIRE(f.client.write(f.now).is_ok());
+  CHECK(f.streamer.receive().has_value());
+  CHECK_FALSE(stranger.receive(100ms).has_value());
 }
 
-TEST_CASE("dvrk: latched commands are sent well-formed by write", "[dvrk]") {
-  Fixture f;
-  f.start_enabled();
-  const Timestamp now = kT0 + 1ms;
-  REQUIRE(f.client.read(now).is_ok());
+TEST_CASE("dvrk: servo_jp goes out at servo_rate_hz, hold at once", "[dvrk]") {
+  DvrkRobotIoConfig cfg = loopback_config();
+  cfg.servo_rate_hz = 100.0;
+  cfg.stale_after = 10s;  // the fake time below runs without new state
+  Fixture f(cfg);
+  f.stream_all(1.0);
+  REQUIRE(f.client.read(f.now).is_ok());
+  // 100 ms of a 1 kHz control loop: 10 servo_jp, each with the newest goal.
+  for (int tick = 0; tick < 100; ++tick) {
+    f.now += 1ms;
+    (void)f.client.read(f.now);
+    JointPositions q = kQ;
+    q[0] += 1e-4 * tick;
+    REQUIRE(f.client.servo_jp(q).is_ok());
+    REQUIRE(f.client.write(f.now).is_ok());
+  }
+  const std::vector<std::string> sent = f.commands();
+  CHECK(f.client.servo_sent() == 10);
+  CHECK(sent.size() == 10);
+  REQUIRE_FALSE(sent.empty());
+  const crtk_json::CommandItem last = decode(sent.back());
+  const auto* servo = std::get_if<crtk_json::ServoJp>(&last);
+  REQUIRE(servo != nullptr);
+  CHECK(servo->goal[0] == Approx(kQ[0] + 1e-4 * 90));  // the goal of the sending tick
+  REQUIRE(f.client.hold().is_ok());
+  f.now += 1ms;
+  REQUIRE(f.client.write(f.now).is_ok());
+  const std::optional<std::string> hold = f.streamer.receive();
+  REQUIRE(hold.has_value());
+  CHECK(std::holds_alternative<crtk_json::Hold>(decode(*hold)));
+}
 
-  SECTION("state commands keep their order, then motion, then jaw") {
-    const JointPositions q{0.1, -0.2, 0.09, 0.3, -0.4, 0.5};
+TEST_CASE("dvrk: power and homing only through the system streamer", "[dvrk]") {
+  SECTION("without one, refused with what the operator does instead") {
+    Fixture f;
+    f.stream_all(1.0, OperatingState::kDisabled, false);
+    const Status s = f.client.state_command(StateCommand::kEnable);
+    CHECK(s.code() == StatusCode::kFailedPrecondition);
+    CHECK_THAT(s.message(), Catch::Contains("dVRK console"));
+    CHECK_FALSE(f.client.state_command_supported(StateCommand::kHome).is_ok());
+    CHECK(f.client.write(f.now).is_ok());
+    CHECK(f.commands().empty());
+  }
+  SECTION("with one, enable/home/disable become power_on/home/power_off") {
+    Fixture f(loopback_config(true));
+    REQUIRE(f.client.system_port() != 0);
+    UdpTestPeer system;
+    system.send_to("{\"calibration_mode\":null}\n", f.client.system_port());
+    f.stream_all(1.0, OperatingState::kDisabled, false);
+    f.read_until([&] { return f.client.protocol_counters().system_received >= 1; });
     REQUIRE(f.client.state_command(StateCommand::kEnable).is_ok());
     REQUIRE(f.client.state_command(StateCommand::kHome).is_ok());
-    REQUIRE(f.client.move_jp(JointPositions{}).is_ok());
-    REQUIRE(f.client.servo_jp(q).is_ok());  // replaces the unsent move_jp
-    REQUIRE(f.client.jaw_servo_jp(0.35).is_ok());
-    REQUIRE(f.client.write(now).is_ok());
-
-    const auto c1 = decode(f.robot.receive());
-    const auto c2 = decode(f.robot.receive());
-    const auto c3 = decode(f.robot.receive());
-    const auto c4 = decode(f.robot.receive());
-    REQUIRE(std::holds_alternative<crtk_json::StateCommandItem>(c1));
-    CHECK(std::get<crtk_json::StateCommandItem>(c1).command == StateCommand::kEnable);
-    REQUIRE(std::holds_alternative<crtk_json::StateCommandItem>(c2));
-    CHECK(std::get<crtk_json::StateCommandItem>(c2).command == StateCommand::kHome);
-    REQUIRE(std::holds_alternative<crtk_json::ServoJp>(c3));
-    CHECK(std::get<crtk_json::ServoJp>(c3).goal == q);
-    REQUIRE(std::holds_alternative<crtk_json::JawServoJp>(c4));
-    CHECK(std::get<crtk_json::JawServoJp>(c4).goal_rad == 0.35);
-    CHECK(f.client.counters().commands_sent == 1 + 4);  // with the registration
-
-    // Sent once: a second write has nothing to send.
-    REQUIRE(f.client.write(now + 1ms).is_ok());
-    CHECK_FALSE(f.robot.receive(50ms).has_value());
+    REQUIRE(f.client.write(f.now).is_ok());
+    const std::vector<std::string> got = system.drain(100ms);
+    REQUIRE(got.size() == 2);
+    CHECK(got[0] == R"({"power_on":""})");
+    CHECK(got[1] == R"({"home":""})");
+    CHECK(f.commands().empty());  // nothing went to the arm streamer
+    REQUIRE(f.client.state_command(StateCommand::kDisable).is_ok());
+    REQUIRE(f.client.write(f.now).is_ok());
+    const std::optional<std::string> off = system.receive();
+    REQUIRE(off.has_value());
+    CHECK(*off == R"({"power_off":""})");
   }
-  SECTION("hold and move_jp") {
-    REQUIRE(f.client.move_jp(JointPositions{0, 0, 0.1, 0, 0, 0}).is_ok());
-    REQUIRE(f.client.write(now).is_ok());
-    const auto move = decode(f.robot.receive());
-    REQUIRE(std::holds_alternative<crtk_json::MoveJp>(move));
-    CHECK(std::get<crtk_json::MoveJp>(move).goal[2] == 0.1);
-    REQUIRE(f.client.hold().is_ok());
-    REQUIRE(f.client.write(now).is_ok());
-    CHECK(std::holds_alternative<crtk_json::Hold>(decode(f.robot.receive())));
-  }
-  SECTION("the state command queue is bounded") {
-    for (std::size_t i = 0; i < DvrkRobotIo::kMaxQueuedStateCommands; ++i) {
-      REQUIRE(f.client.state_command(StateCommand::kEnable).is_ok());
-    }
-    CHECK_FALSE(f.client.state_command(StateCommand::kHome).is_ok());
+  SECTION("unhome, pause and resume are never available") {
+    Fixture f(loopback_config(true));
+    CHECK(f.client.state_command(StateCommand::kPause).code() == StatusCode::kFailedPrecondition);
+    CHECK(f.client.state_command(StateCommand::kUnhome).code() == StatusCode::kFailedPrecondition);
   }
 }
 
-TEST_CASE("dvrk: motion commands need a fresh, enabled and homed robot", "[dvrk]") {
-  Fixture f;
-  f.start();
-  const JointPositions q{0, 0, 0.1, 0, 0, 0};
-
-  SECTION("stale") {
-    CHECK(f.client.servo_jp(q).code() == StatusCode::kStale);
-    CHECK(f.client.move_jp(q).code() == StatusCode::kStale);
-    CHECK(f.client.jaw_servo_jp(0.1).code() == StatusCode::kStale);
-    CHECK(f.client.hold().is_ok());  // stopping is always allowed
+TEST_CASE("dvrk: deactivate holds a talking arm, configure names bad settings", "[dvrk]") {
+  {
+    Fixture f;
+    f.stream_all(1.0);
+    REQUIRE(f.client.read(f.now).is_ok());
+    REQUIRE(f.client.deactivate().is_ok());
+    const std::optional<std::string> d = f.streamer.receive();
+    REQUIRE(d.has_value());
+    CHECK(std::holds_alternative<crtk_json::Hold>(decode(*d)));
+    CHECK(f.client.read(f.now).code() == StatusCode::kUnavailable);
   }
-  SECTION("not homed, or in FAULT") {
-    f.stream(measured_js(1.0, 0.0));
-    f.stream(operating_state(OperatingState::kEnabled, false, 1.0));
-    REQUIRE(f.read_until_received(kT0, 2).is_ok());
-    const Status not_homed = f.client.servo_jp(q);
-    CHECK(not_homed.code() == StatusCode::kFault);  // the code the sim backend gives
-    CHECK_THAT(not_homed.message(), Catch::Matchers::Contains("not enabled and homed"));
-    f.stream(operating_state(OperatingState::kFault, false, 1.1));
-    REQUIRE(f.read_until_received(kT0, 3).is_ok());
-    const Status fault = f.client.servo_jp(q);
-    CHECK(fault.code() == StatusCode::kFault);
-    CHECK_THAT(fault.message(), Catch::Matchers::Contains("in FAULT"));
-  }
-  SECTION("non-finite input is refused and nothing is latched") {
-    f.stream(measured_js(1.0, 0.0));
-    f.stream(operating_state(OperatingState::kEnabled, true, 1.0));
-    REQUIRE(f.read_until_received(kT0, 2).is_ok());
-    JointPositions bad = q;
-    bad[4] = std::nan("");
-    CHECK(f.client.servo_jp(bad).code() == StatusCode::kInvalidArgument);
-    CHECK(f.client.move_jp(bad).code() == StatusCode::kInvalidArgument);
-    CHECK(f.client.jaw_servo_jp(INFINITY).code() == StatusCode::kInvalidArgument);
-    REQUIRE(f.client.write(kT0).is_ok());
-    CHECK_FALSE(f.robot.receive(50ms).has_value());
-  }
-}
-
-TEST_CASE("dvrk: lifecycle, re-registration while silent, hold on deactivate", "[dvrk]") {
-  Fixture f;
-  CHECK(f.client.read(kT0).code() == StatusCode::kUnavailable);
-  CHECK(f.client.write(kT0).code() == StatusCode::kUnavailable);
-  CHECK(f.client.activate().code() == StatusCode::kUnavailable);
-  f.start();
-
-  // The first write follows the registration of activate(): nothing new to say yet.
-  REQUIRE(f.client.write(kT0).is_ok());
-  CHECK_FALSE(f.robot.receive(30ms).has_value());
-  REQUIRE(f.client.write(kT0 + 99ms).is_ok());
-  CHECK_FALSE(f.robot.receive(30ms).has_value());
-  // Still silent 100 ms later: say hello again (a restarted streamer has forgotten us).
-  REQUIRE(f.client.write(kT0 + 100ms).is_ok());
-  CHECK(std::holds_alternative<crtk_json::Hold>(decode(f.robot.receive())));
-  CHECK(f.client.protocol_counters().registrations == 2);
-
-  // Once the robot streams, no more registrations.
-  f.stream(measured_js(1.0, 0.0));
-  REQUIRE(f.read_until_received(kT0 + 300ms, 1).is_ok());
-  REQUIRE(f.client.write(kT0 + 300ms).is_ok());
-  CHECK_FALSE(f.robot.receive(30ms).has_value());
-
-  REQUIRE(f.client.deactivate().is_ok());
-  CHECK(std::holds_alternative<crtk_json::Hold>(decode(f.robot.receive())));
-  CHECK(f.client.read(kT0 + 301ms).code() == StatusCode::kUnavailable);
-  CHECK(f.client.servo_jp(JointPositions{}).code() == StatusCode::kUnavailable);
-}
-
-TEST_CASE("dvrk: configure validates its settings and names socket errors", "[dvrk]") {
-  DvrkRobotIoConfig cfg;
-  cfg.port = 0;
-  CHECK(DvrkRobotIo(cfg).configure().code() == StatusCode::kInvalidArgument);
-  cfg.port = 48051;
-  cfg.stale_after = Duration::zero();
-  CHECK(DvrkRobotIo(cfg).configure().code() == StatusCode::kInvalidArgument);
-
-  // A local port already in use.
-  UdpTestPeer taken;
-  cfg = DvrkRobotIoConfig{};
-  cfg.local_port = taken.port();
-  const Status s = DvrkRobotIo(cfg).configure();
-  CHECK(s.code() == StatusCode::kUnavailable);
-  CHECK_THAT(s.message(), Catch::Matchers::Contains("binding UDP port"));
-
-  std::unique_ptr<RobotIo> io = make_dvrk_robot_io(DvrkRobotIoConfig{});
+  DvrkRobotIoConfig cfg = loopback_config();
+  cfg.arm_listen = "127.0.0.1";
+  Status s = DvrkRobotIo(cfg).configure();
+  CHECK(s.code() == StatusCode::kInvalidArgument);
+  CHECK_THAT(s.message(), Catch::Contains("arm_listen"));
+  const UdpTestPeer taken;
+  cfg.arm_listen = "127.0.0.1:" + std::to_string(taken.port());
+  s = DvrkRobotIo(cfg).configure();
+  CHECK_FALSE(s.is_ok());
+  CHECK_THAT(s.message(), Catch::Contains("binding dvrk.arm_listen"));
+  std::unique_ptr<RobotIo> io = make_dvrk_robot_io(loopback_config());
   CHECK(io->backend() == "dvrk");
 }
 

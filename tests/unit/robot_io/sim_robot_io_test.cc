@@ -143,7 +143,7 @@ TEST_CASE("Enable, home and servo through the sim backend", "[robot_io][sim]") {
     loop.cycle([] {});
     // This cycle's read came before its write delivered the enable.
     CHECK(io->state().operating_state.state == OperatingState::kDisabled);
-    CHECK(io->state().operating_state.sub_state.empty());
+    CHECK(io->state().operating_state.sub_state == "DISABLED");
     loop.run(0.001);
     CHECK(io->state().operating_state.sub_state == "POWERING");
     CHECK(io->state().operating_state.is_busy);

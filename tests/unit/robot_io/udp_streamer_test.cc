@@ -1,6 +1,9 @@
-// The sawSocketStreamer emulation of firmware_sim, in process: over a fake arm it must stream to
-// the last valid sender, ignore and count garbage, deliver commands in order and inject faults
-// repeatably; and the dvrk client must drive the real simulated arm through it.
+// The sawSocketStreamer emulation of firmware_sim, in process, against upstream's behaviour: it
+// reads upstream's config format, sends only the configured read commands to the configured
+// destination from an unbound socket, forwards operating_state events on change only, executes
+// commands from whoever sends on that socket (bursts, void payloads, state_command ignored),
+// re-targets to the last sender, serves the system streamer's power_on/home/power_off, injects
+// faults repeatably; and the dvrk client drives the real simulated arm through it.
 #include "firmware_sim/udp_streamer.h"
 
 #include <catch2/catch.hpp>
@@ -96,11 +99,48 @@ class FakeArm final : public RobotIo {
   double jaw_ = 0.0;
 };
 
-UdpStreamerConfig loopback(std::uint64_t seed = 1) {
+// The simulated arm of firmware_sim, configured and active, DISABLED.
+std::unique_ptr<SimRobotIo> active_sim_arm(std::uint64_t seed = 1) {
+  SimRobotIoConfig sim_cfg;
+  sim_cfg.config_file = default_firmware_sim_config_path();
+  sim_cfg.seed = seed;
+  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
+  REQUIRE(arm->configure().is_ok());
+  REQUIRE(arm->activate().is_ok());
+  return arm;
+}
+
+StreamerConfig arm_streamer(std::uint16_t port, bool event_only = false) {
+  StreamerConfig c;
+  c.ip = "127.0.0.1";
+  c.port = port;
+  c.read_commands = {{"measured_js", "prmStateJoint"},
+                     {"setpoint_js", "prmStateJoint"},
+                     {"local/measured_cp", "prmPositionCartesianGet"},
+                     {"jaw/measured_js", "prmStateJoint"},
+                     {"jaw/setpoint_js", "prmStateJoint"}};
+  if (!event_only) c.read_commands.push_back({"operating_state", "prmOperatingState"});
+  c.void_commands = {"hold"};
+  c.write_commands = {{"servo_jp", "prmPositionJointSet"},
+                      {"jaw/servo_jp", "prmPositionJointSet"},
+                      {"state_command", "mtsStdString"}};
+  c.write_events = {"operating_state"};
+  return c;
+}
+
+StreamerConfig system_streamer(std::uint16_t port) {
+  StreamerConfig c;
+  c.ip = "127.0.0.1";
+  c.port = port;
+  c.read_commands = {{"calibration_mode", "mtsBool"}};
+  c.void_commands = {"power_on", "home", "power_off"};
+  return c;
+}
+
+UdpStreamerConfig config_for(std::uint16_t client_port, std::uint64_t seed = 1) {
   UdpStreamerConfig cfg;
-  cfg.host = "127.0.0.1";
-  cfg.port = 0;
-  cfg.seed = seed;
+  cfg.arm = arm_streamer(client_port);
+  cfg.faults.seed = seed;
   return cfg;
 }
 
@@ -110,334 +150,382 @@ std::string encode(const crtk_json::CommandItem& c) {
   return *d;
 }
 
-// Steps the streamer at `now` until it has received `count` datagrams (wall timeout 2 s).
-void step_until_received(UdpStreamer& streamer, Timestamp now, std::uint64_t count) {
+// Runs `periods` streamer periods (10 ms each) from `now`, a millisecond at a time.
+Timestamp run_periods(UdpStreamer& streamer, Timestamp now, int periods) {
+  for (int i = 0; i < periods * 10; ++i) {
+    now += 1ms;
+    (void)streamer.step(now);
+  }
+  return now;
+}
+
+// Steps until the streamer has received `count` datagrams (wall timeout 2 s).
+Timestamp step_until_received(UdpStreamer& streamer, Timestamp now, std::uint64_t count) {
   const auto deadline = std::chrono::steady_clock::now() + 2s;
-  (void)streamer.step(now);
+  now = run_periods(streamer, now, 1);
   while (streamer.counters().datagrams_received < count &&
          std::chrono::steady_clock::now() < deadline) {
     std::this_thread::sleep_for(200us);
-    (void)streamer.step(now);
+    now = run_periods(streamer, now, 1);
   }
   REQUIRE(streamer.counters().datagrams_received >= count);
+  return now;
 }
 
 std::multiset<std::string> item_names(const std::vector<std::string>& datagrams) {
   std::multiset<std::string> names;
   for (const std::string& d : datagrams) {
-    const Result<crtk_json::RobotItem> item = crtk_json::decode_robot_item(d);
     INFO(d);
-    REQUIRE(item.is_ok());
-    names.insert(std::string(crtk_json::item_name(*item)));
+    REQUIRE(!d.empty());
+    CHECK(d.back() == '\n');  // Json::FastWriter
+    const Result<std::string> name = crtk_json::decode_item_name(d);
+    REQUIRE(name.is_ok());
+    names.insert(*name);
   }
   return names;
 }
 
-const std::multiset<std::string> kFullPeriod = {
-    "measured_js",     "setpoint_js",     "measured_cp",    "setpoint_cp",
-    "jaw/measured_js", "jaw/setpoint_js", "operating_state"};
-
 }  // namespace
 
-TEST_CASE("streamer: streams every period to the last valid sender", "[streamer]") {
+TEST_CASE("streamer: upstream's config format, comments and a string port, errors named",
+          "[streamer]") {
+  const StreamerConfig c = parse_streamer_config(R"(/* -*- Mode: Javascript -*- */
+{
+    "ip": "127.0.0.1",
+    "port": "48051",
+    "read-commands": [ { "name": "measured_js", "type": "prmStateJoint" } ],
+    "void-commands": ["hold"],
+    "write-commands": [ { "name": "servo_jp", "type": "prmPositionJointSet" } ],
+    "write-events": ["operating_state"]
+})",
+                                                 "streamerPSM1.json");
+  CHECK(c.ip == "127.0.0.1");
+  CHECK(c.port == 48051);
+  REQUIRE(c.read_commands.size() == 1);
+  CHECK(c.read_commands[0].name == "measured_js");
+  CHECK(c.void_commands == std::vector<std::string>{"hold"});
+  CHECK(c.write_events == std::vector<std::string>{"operating_state"});
+  // The deprecated "data" key of older files is read too.
+  CHECK(
+      parse_streamer_config(
+          R"({"ip":"127.0.0.1","port":"48052","data":[{"name":"measured_js","type":"prmStateJoint"}]})",
+          "f")
+          .read_commands.size() == 1);
+  CHECK_THROWS_WITH(parse_streamer_config(R"({"port":"1"})", "f.json"),
+                    Catch::Contains("f.json") && Catch::Contains("\"ip\""));
+  CHECK_THROWS_WITH(parse_streamer_config(R"({"ip":"127.0.0.1","port":"99999"})", "f"),
+                    Catch::Contains("port"));
+  CHECK_THROWS_WITH(
+      parse_streamer_config(R"({"ip":"127.0.0.1","port":"1","read-commands":[{"name":"x"}]})", "f"),
+      Catch::Contains("\"type\""));
+  CHECK(load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                             "config/dvrk/streamer-PSM1.json")
+            .read_commands.size() == 6);
+  // What the simulated arm cannot serve is refused at once.
   FakeArm arm;
-  UdpStreamer streamer(arm, loopback());
+  UdpStreamerConfig bad = config_for(1);
+  bad.arm.read_commands.push_back({"body/measured_cf", "prmForceCartesianGet"});
+  CHECK_THROWS_WITH(UdpStreamer(arm, bad), Catch::Contains("body/measured_cf"));
+  bad = config_for(1);
+  bad.arm.read_commands[0].type = "prmPositionCartesianGet";
+  CHECK_THROWS_WITH(UdpStreamer(arm, bad), Catch::Contains("prmStateJoint"));
+}
+
+TEST_CASE("streamer: only the configured read commands, to the destination, from an ephemeral port",
+          "[streamer]") {
+  FakeArm arm;
+  UdpTestPeer client;  // binds the port the streamer sends to
+  UdpStreamer streamer(arm, config_for(client.port()));
   REQUIRE(streamer.open().is_ok());
-  REQUIRE(streamer.local_port() != 0);
-  UdpTestPeer client;
-
-  // Nobody to stream to yet.
-  (void)streamer.step(1ms);
-  CHECK_FALSE(streamer.has_destination());
-  CHECK_FALSE(client.receive(30ms).has_value());
-
-  client.send_to(encode(crtk_json::Hold{}), streamer.local_port());
-  step_until_received(streamer, 2ms, 1);
-  CHECK(streamer.has_destination());
-  CHECK(item_names(client.drain()) == kFullPeriod);
-
-  (void)streamer.step(7ms);  // within the period, nothing changed: silence
-  CHECK(client.drain(30ms).empty());
-  (void)streamer.step(12ms);
-  CHECK(item_names(client.drain()) == kFullPeriod);
-
-  SECTION("operating_state goes out as soon as it changes") {
-    client.send_to(encode(crtk_json::StateCommandItem{StateCommand::kEnable}),
-                   streamer.local_port());
-    step_until_received(streamer, 13ms, 2);
-    (void)streamer.step(14ms);
-    const std::vector<std::string> out = client.drain();
-    CHECK(item_names(out) == std::multiset<std::string>{"operating_state"});
-    const auto item = crtk_json::decode_robot_item(out.front());
-    const auto& op = std::get<crtk_json::OperatingStateItem>(*item);
-    CHECK(op.value.state == OperatingState::kEnabled);
-    CHECK(op.stamp == Timestamp{13ms});
+  CHECK(streamer.arm_port() == 0);  // not bound before it sends
+  Timestamp now = run_periods(streamer, Timestamp{0}, 3);
+  const std::vector<std::string> got = client.drain();
+  const std::multiset<std::string> names = item_names(got);
+  for (const char* n : {"measured_js", "setpoint_js", "local/measured_cp", "jaw/measured_js",
+                        "jaw/setpoint_js", "operating_state"}) {
+    INFO(n);
+    CHECK(names.count(n) == 3);
   }
-  SECTION("a newer sender takes the stream") {
-    UdpTestPeer other;
-    other.send_to(encode(crtk_json::Hold{}), streamer.local_port());
-    step_until_received(streamer, 13ms, 2);
-    (void)streamer.step(22ms);
-    CHECK(item_names(other.drain()) == kFullPeriod);
-    CHECK(client.drain(30ms).empty());
+  CHECK(names.count("setpoint_cp") == 0);
+  CHECK(names.count("measured_cp") == 0);
+  CHECK(streamer.arm_port() != 0);
+  CHECK(client.last_sender().port() == streamer.arm_port());
+  CHECK(streamer.counters().periods == 3);
+  (void)now;
+}
+
+TEST_CASE("streamer: measured_cp includes the base frame, local/measured_cp does not",
+          "[streamer]") {
+  FakeArm arm;
+  UdpTestPeer client;
+  UdpStreamerConfig cfg = config_for(client.port());
+  cfg.arm.read_commands = {{"measured_cp", "prmPositionCartesianGet"},
+                           {"local/measured_cp", "prmPositionCartesianGet"}};
+  UdpStreamer streamer(arm, cfg);
+  REQUIRE(streamer.open().is_ok());
+  run_periods(streamer, Timestamp{0}, 1);
+  const std::vector<std::string> got = client.drain();
+  REQUIRE(got.size() == 2);
+  for (const std::string& d : got) {
+    const Result<crtk_json::RobotItem> item = crtk_json::decode_robot_item(d);
+    REQUIRE(item.is_ok());
+    const auto& cp = std::get<crtk_json::CartesianItem>(*item);
+    const Pose expected = cp.local ? Pose::Identity() : UdpStreamer::base_frame();
+    CHECK(cp.value.X_RK.isApprox(expected, 1e-12));
   }
 }
 
-TEST_CASE("streamer: garbage is counted, never applied, and cannot steal the stream",
-          "[streamer][hostile]") {
-  FakeArm arm;
-  UdpStreamer streamer(arm, loopback());
-  REQUIRE(streamer.open().is_ok());
+TEST_CASE("streamer: operating_state as an event fires on change only", "[streamer]") {
+  std::unique_ptr<SimRobotIo> arm = active_sim_arm();
   UdpTestPeer client;
-  client.send_to(encode(crtk_json::StateCommandItem{StateCommand::kEnable}), streamer.local_port());
-  step_until_received(streamer, 1ms, 1);
-  (void)client.drain();
+  UdpTestPeer system_client;
+  UdpStreamerConfig cfg;
+  cfg.arm = arm_streamer(client.port(), /*event_only=*/true);
+  cfg.system = system_streamer(system_client.port());
+  UdpStreamer streamer(*arm, cfg);
+  REQUIRE(streamer.open().is_ok());
+  Timestamp now = run_periods(streamer, Timestamp{0}, 20);
+  // The state the streamer found is never sent: a late client cannot learn it.
+  CHECK(item_names(client.drain()).count("operating_state") == 0);
+  // power_on through the system streamer changes it: one event per change.
+  REQUIRE(!system_client.drain().empty());  // calibration_mode heartbeats
+  system_client.reply(R"({"power_on":""})");
+  now = step_until_received(streamer, now, 1);
+  std::vector<std::string> got;
+  for (int i = 0; i < 10; ++i) {  // read as it comes: a loopback buffer holds only so much
+    now = run_periods(streamer, now, 10);
+    for (std::string& d : client.drain(5ms)) got.push_back(std::move(d));
+  }
+  const std::multiset<std::string> names = item_names(got);
+  CHECK(names.count("operating_state") >= 1);
+  CHECK(names.count("operating_state") <= 3);  // POWERING, ENABLED: on change only
+  CHECK(names.count("measured_js") >= 100);
+  CHECK(arm->state().operating_state.state == OperatingState::kEnabled);
+  CHECK(streamer.counters().system_commands == 1);
+}
+
+TEST_CASE("streamer: commands from whoever sends, bursts, void payloads, strings ignored",
+          "[streamer]") {
+  FakeArm arm;
+  UdpTestPeer client;
+  UdpStreamer streamer(arm, config_for(client.port()));
+  REQUIRE(streamer.open().is_ok());
+  Timestamp now = run_periods(streamer, Timestamp{0}, 1);
+  REQUIRE(!client.drain().empty());
+  // A void command's payload is ignored; a state_command string cannot pass.
+  client.reply(R"({"hold":{"anything":[1,2]}})");
+  client.reply(R"({"state_command":"enable"})");
+  now = step_until_received(streamer, now, 2);
+  CHECK(arm.delivered == std::vector<std::string>{"hold"});
+  CHECK(streamer.counters().state_commands_ignored == 1);
+  CHECK_THAT(streamer.last_warning(), Catch::Contains("state_command"));
+  CHECK(arm.state().operating_state.state == OperatingState::kDisabled);
+
+  // A burst within one period: all executed in order, the last servo_jp is the arm's goal.
+  arm.state_command(StateCommand::kEnable);
+  (void)arm.write(now);
   arm.delivered.clear();
-
-  UdpTestPeer attacker;
-  const std::vector<std::string> garbage = {
-      "",
-      "garbage",
-      std::string(5000, 'x'),
-      std::string(3000, '['),
-      R"({"servo_jp":{"Goal":[0,0,0,0,0]}})",
-      R"({"servo_jp":{"Goal":[0,0,0,0,0,0,0]}})",
-      R"({"servo_jp":{"Goal":[0,0,1e999,0,0,0]}})",
-      R"({"servo_jp":{"Goal":[0,"0",0,0,0,0]}})",
-      R"({"jaw/servo_jp":{"Goal":[1e999]}})",
-      R"({"state_command":"explode"})",
-      R"({"hold":"","state_command":"disable"})",
-      std::string(R"({"servo_jp":{"Goal":[0.1,0.1,0.1,0.1,0.1,0.1]}})").append(1100, ' '),
-  };
-  for (const std::string& d : garbage) attacker.send_to(d, streamer.local_port());
-  step_until_received(streamer, 2ms, 1 + garbage.size());
-
-  CHECK(streamer.counters().datagrams_rejected == garbage.size());
-  CHECK(streamer.counters().commands_applied == 1);
-  CHECK(arm.delivered.empty());
-  CHECK(arm.state().measured_js.position == JointPositions{});
-  CHECK_FALSE(streamer.last_rejection().empty());
-  // The stream still goes to the client, not to the attacker.
-  (void)streamer.step(20ms);
-  CHECK(item_names(client.drain()) == kFullPeriod);
-  CHECK(attacker.drain(30ms).empty());
-}
-
-TEST_CASE("streamer: commands reach the arm one by one in arrival order", "[streamer]") {
-  FakeArm arm;
-  UdpStreamer streamer(arm, loopback());
-  REQUIRE(streamer.open().is_ok());
-  UdpTestPeer client;
-  const JointPositions q{0.1, 0.2, 0.03, 0.4, 0.5, 0.6};
-  client.send_to(encode(crtk_json::StateCommandItem{StateCommand::kEnable}), streamer.local_port());
-  client.send_to(encode(crtk_json::StateCommandItem{StateCommand::kHome}), streamer.local_port());
-  client.send_to(encode(crtk_json::ServoJp{q}), streamer.local_port());
-  client.send_to(encode(crtk_json::JawServoJp{0.3}), streamer.local_port());
-  step_until_received(streamer, 1ms, 4);
-  CHECK(arm.delivered == std::vector<std::string>{"enable", "home", "servo_jp", "jaw/servo_jp"});
-  CHECK(streamer.counters().commands_applied == 4);
-
-  SECTION("a command the arm refuses is counted as refused") {
-    FakeArm disabled;
-    UdpStreamer streamer3(disabled, loopback());
-    REQUIRE(streamer3.open().is_ok());
-    client.send_to(encode(crtk_json::ServoJp{q}), streamer3.local_port());
-    step_until_received(streamer3, 1ms, 1);
-    CHECK(streamer3.counters().commands_refused == 1);
-    CHECK(streamer3.counters().commands_applied == 0);
+  for (int i = 1; i <= 10; ++i) {
+    JointPositions q;
+    q[0] = 0.01 * i;
+    client.reply(encode(crtk_json::ServoJp{q}));
   }
+  now = step_until_received(streamer, now, 12);
+  CHECK(streamer.counters().servo_jp_executed == 10);
+  now = run_periods(streamer, now, 1);
+  CHECK(arm.state().measured_js.position[0] == Approx(0.1));
+
+  // Not configured, malformed, or not deserialisable: counted, not executed.
+  client.reply(R"({"move_jp":{"Goal":[0,0,0,0,0,0]}})");
+  client.reply(R"({"servo_jp":{"Goal":[1,2,3]}})");
+  client.reply("{not json");
+  now = step_until_received(streamer, now, 15);
+  CHECK(streamer.counters().datagrams_rejected == 3);
+  CHECK(arm.state().measured_js.position[0] == Approx(0.1));
 }
 
-TEST_CASE("streamer: fault injection is seeded and repeatable", "[streamer]") {
+TEST_CASE("streamer: every datagram received re-targets the stream to its sender", "[streamer]") {
+  FakeArm arm;
+  UdpTestPeer client;
+  UdpTestPeer other;
+  UdpStreamer streamer(arm, config_for(client.port()));
+  REQUIRE(streamer.open().is_ok());
+  Timestamp now = run_periods(streamer, Timestamp{0}, 1);
+  REQUIRE(!client.drain().empty());
+  other.send_to("garbage", streamer.arm_port());  // as osaSocket::Receive does, even garbage
+  now = step_until_received(streamer, now, 1);
+  client.drain();
+  run_periods(streamer, now, 2);
+  CHECK_FALSE(other.drain().empty());
+  CHECK(client.drain().empty());
+}
+
+TEST_CASE("streamer: system streamer power_on, home (enabling first), power_off", "[streamer]") {
+  std::unique_ptr<SimRobotIo> arm = active_sim_arm();
+  UdpTestPeer client;
+  UdpTestPeer system_client;
+  UdpStreamerConfig cfg = config_for(client.port());
+  cfg.system = system_streamer(system_client.port());
+  UdpStreamer streamer(*arm, cfg);
+  REQUIRE(streamer.open().is_ok());
+  Timestamp now = run_periods(streamer, Timestamp{0}, 1);
+  const std::vector<std::string> beats = system_client.drain();
+  REQUIRE(!beats.empty());
+  CHECK(beats.front() == "{\"calibration_mode\":null}\n");
+  system_client.reply(R"({"home":""})");  // a DISABLED arm: enabled first, then homed
+  now = step_until_received(streamer, now, 1);
+  const auto deadline = now + 20s;
+  while (now < deadline && !(arm->state().operating_state.state == OperatingState::kEnabled &&
+                             arm->state().operating_state.is_homed)) {
+    now = run_periods(streamer, now, 10);
+  }
+  CHECK(arm->state().operating_state.is_homed);
+  system_client.reply(R"({"power_off":""})");
+  now = step_until_received(streamer, now, 2);
+  now = run_periods(streamer, now, 5);
+  CHECK(arm->state().operating_state.state == OperatingState::kDisabled);
+  CHECK(streamer.counters().system_commands == 2);
+}
+
+TEST_CASE("streamer: injected faults are repeatable for a seed", "[streamer]") {
   const auto run = [](std::uint64_t seed) {
     FakeArm arm;
-    UdpStreamerConfig cfg = loopback(seed);
-    cfg.drop_probability = 0.2;
-    cfg.duplicate_probability = 0.1;
-    cfg.reorder_probability = 0.1;
-    UdpStreamer streamer(arm, cfg);
-    REQUIRE(streamer.open().is_ok());
     UdpTestPeer client;
-    client.send_to(encode(crtk_json::Hold{}), streamer.local_port());
-    step_until_received(streamer, 0ms, 1);
-    std::vector<std::string> received;
-    for (int period = 1; period <= 100; ++period) {
-      (void)streamer.step(Timestamp{period * 10ms});
-      // Drain between periods: loopback keeps the send order, so what arrives shows the
-      // injected order exactly.
-      for (std::string& d : client.drain(5ms)) received.push_back(std::move(d));
-    }
-    return std::make_pair(streamer.counters(), received);
+    UdpStreamerConfig cfg = config_for(client.port(), seed);
+    cfg.faults.drop_probability = 0.2;
+    cfg.faults.duplicate_probability = 0.2;
+    cfg.faults.reorder_probability = 0.2;
+    UdpStreamer streamer(arm, cfg);
+    REQUIRE(streamer.open().is_ok());
+    run_periods(streamer, Timestamp{0}, 50);
+    const UdpStreamerCounters& c = streamer.counters();
+    return std::vector<std::uint64_t>{c.injected_drops, c.injected_duplicates, c.injected_reorders,
+                                      c.datagrams_sent};
   };
-  const auto [c1, r1] = run(42);
-  const auto [c2, r2] = run(42);
-  const auto [c3, r3] = run(43);
-  CHECK(r1 == r2);
-  CHECK(c1.injected_drops == c2.injected_drops);
-  CHECK(r1 != r3);
-  // 101 periods × 7 items; generous binomial bounds (mean 141 drops).
-  const std::uint64_t generated = 101 * 7;
-  CHECK(c1.injected_drops > generated / 10);
-  CHECK(c1.injected_drops < generated * 3 / 10);
-  CHECK(c1.injected_duplicates > 0);
-  CHECK(c1.injected_reorders > 0);
-  CHECK(c1.datagrams_sent == r1.size());
-  // Every generated item is dropped, sent (maybe twice) or still delayed at the end (at most
-  // one period's worth).
-  const std::uint64_t expected = generated - c1.injected_drops + c1.injected_duplicates;
-  CHECK(c1.datagrams_sent <= expected);
-  CHECK(c1.datagrams_sent + kFullPeriod.size() >= expected);
-
-  // Reordering shows up as measured_js stamps that go backwards in arrival order.
-  int backwards = 0;
-  Timestamp newest{-1};
-  for (const std::string& d : r1) {
-    const auto item = crtk_json::decode_robot_item(d);
-    REQUIRE(item.is_ok());
-    if (const auto* js = std::get_if<crtk_json::JointStateItem>(&*item)) {
-      if (js->kind != crtk_json::StateKind::kMeasured) continue;
-      if (js->value.stamp < newest) ++backwards;
-      newest = std::max(newest, js->value.stamp);
-    }
-  }
-  CHECK(backwards > 0);
+  const std::vector<std::uint64_t> a = run(3);
+  CHECK(a == run(3));
+  CHECK(a[0] > 0);
+  CHECK(a[1] > 0);
+  CHECK(a[2] > 0);
+  CHECK_THROWS(UdpStreamer(*std::make_unique<FakeArm>(), [] {
+    UdpStreamerConfig c = config_for(1);
+    c.faults.drop_probability = 2.0;
+    return c;
+  }()));
 }
 
-TEST_CASE("streamer: command-direction faults drop, repeat and reorder commands", "[streamer]") {
-  FakeArm arm;
-  UdpStreamerConfig cfg = loopback();
-  UdpTestPeer client;
-  const auto send_state = [&](UdpStreamer& st, StateCommand c) {
-    client.send_to(encode(crtk_json::StateCommandItem{c}), st.local_port());
-  };
-  SECTION("dropped: never applied") {
-    cfg.command_drop_probability = 1.0;
-    UdpStreamer streamer(arm, cfg);
-    REQUIRE(streamer.open().is_ok());
-    send_state(streamer, StateCommand::kEnable);
-    step_until_received(streamer, 1ms, 1);
-    CHECK(arm.delivered.empty());
-    CHECK(streamer.counters().injected_command_drops == 1);
-    CHECK_FALSE(streamer.has_destination());  // a lost command registers nobody
-  }
-  SECTION("duplicated: applied twice") {
-    cfg.command_duplicate_probability = 1.0;
-    UdpStreamer streamer(arm, cfg);
-    REQUIRE(streamer.open().is_ok());
-    send_state(streamer, StateCommand::kEnable);
-    step_until_received(streamer, 1ms, 1);
-    CHECK(arm.delivered == std::vector<std::string>{"enable", "enable"});
-    CHECK(streamer.counters().injected_command_duplicates == 1);
-  }
-  SECTION("reordered: applied after the next command, or one step late") {
-    cfg.command_reorder_probability = 1.0;  // one held at a time: every other one
-    UdpStreamer streamer(arm, cfg);
-    REQUIRE(streamer.open().is_ok());
-    send_state(streamer, StateCommand::kEnable);
-    send_state(streamer, StateCommand::kHome);
-    step_until_received(streamer, 1ms, 2);
-    CHECK(arm.delivered == std::vector<std::string>{"home", "enable"});
-    send_state(streamer, StateCommand::kPause);
-    step_until_received(streamer, 2ms, 3);
-    CHECK(arm.delivered.size() == 2);  // held back
-    (void)streamer.step(3ms);
-    CHECK(arm.delivered == std::vector<std::string>{"home", "enable", "pause"});
-    CHECK(streamer.counters().injected_command_reorders == 2);
-  }
-}
+namespace {
 
-TEST_CASE("streamer: refuses bad settings", "[streamer]") {
-  FakeArm arm;
-  UdpStreamerConfig cfg = loopback();
-  cfg.drop_probability = 1.5;
-  CHECK(UdpStreamer(arm, cfg).open().code() == StatusCode::kInvalidArgument);
-  cfg = loopback();
-  cfg.stream_period = Duration::zero();
-  CHECK(UdpStreamer(arm, cfg).open().code() == StatusCode::kInvalidArgument);
-  UdpStreamer first(arm, loopback());
-  REQUIRE(first.open().is_ok());
-  cfg = loopback();
-  cfg.port = first.local_port();
-  const Status taken = UdpStreamer(arm, cfg).open();
-  CHECK(taken.code() == StatusCode::kUnavailable);
-  CHECK_THAT(taken.message(), Catch::Matchers::Contains("binding 127.0.0.1:"));
-}
-
-TEST_CASE("dvrk client drives the simulated arm through the streamer in process",
-          "[streamer][dvrk][sim]") {
-  // One thread, one simulated time line for both ends: the streamer's arm and the client share
-  // `now`, so the run is deterministic apart from the loopback delivery itself.
-  SimRobotIoConfig sim_cfg;
-  sim_cfg.config_file = default_firmware_sim_config_path();
-  sim_cfg.seed = 5;
-  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
-  REQUIRE(arm->configure().is_ok());
-  REQUIRE(arm->activate().is_ok());
-  UdpStreamer streamer(*arm, loopback());
-  REQUIRE(streamer.open().is_ok());
-
-  DvrkRobotIoConfig client_cfg;
-  client_cfg.port = streamer.local_port();
-  DvrkRobotIo client(client_cfg);
-  REQUIRE(client.configure().is_ok());
-  REQUIRE(client.activate().is_ok());
-
+// One thread, one simulated time line for both ends: the streamer's arm and the client share
+// `now`, so the run is deterministic apart from the loopback delivery itself.
+struct InProcessDvrk {
+  std::unique_ptr<SimRobotIo> arm;
+  std::unique_ptr<UdpStreamer> streamer;
+  std::unique_ptr<DvrkRobotIo> client;
   Timestamp now{0};
   Timestamp newest_stamp{-1};
-  // One millisecond of both loops; a short pause lets loopback deliver without timing claims.
-  const auto tick = [&] {
+
+  explicit InProcessDvrk(bool upstream_example) {
+    arm = active_sim_arm(5);
+    DvrkRobotIoConfig client_cfg;
+    client_cfg.arm_listen = "127.0.0.1:0";
+    client_cfg.system_listen = upstream_example ? "" : "127.0.0.1:0";
+    client_cfg.servo_rate_hz = 100.0;  // matched to the streamer period: one per period
+    client = std::make_unique<DvrkRobotIo>(client_cfg);
+    REQUIRE(client->configure().is_ok());
+    REQUIRE(client->activate().is_ok());
+    UdpStreamerConfig cfg;
+    cfg.arm = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                   (upstream_example ? "tests/data/dvrk/streamerPSM1-upstream.json"
+                                                     : "config/dvrk/streamer-PSM1.json"));
+    cfg.arm.port = client->arm_port();
+    if (!upstream_example) {
+      cfg.system = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                        "config/dvrk/streamer-system.json");
+      cfg.system->port = client->system_port();
+    }
+    streamer = std::make_unique<UdpStreamer>(*arm, cfg);
+    REQUIRE(streamer->open().is_ok());
+  }
+
+  // One millisecond of both loops; a short pause lets loopback and the I/O thread deliver,
+  // without timing claims.
+  void tick() {
     now += 1ms;
-    (void)streamer.step(now);
+    (void)streamer->step(now);
     std::this_thread::sleep_for(50us);
-    (void)client.read(now);
-    // Never backwards, whatever arrives.
-    REQUIRE(client.state().measured_js.stamp >= newest_stamp);
-    newest_stamp = client.state().measured_js.stamp;
-    (void)client.write(now);
-  };
-  const auto run_until = [&](const std::function<bool()>& done, Duration limit) {
+    (void)client->read(now);
+    REQUIRE(client->state().measured_js.stamp >= newest_stamp);  // never backwards
+    newest_stamp = client->state().measured_js.stamp;
+    (void)client->write(now);
+  }
+  bool run_until(const std::function<bool()>& done, Duration limit) {
     const Timestamp end = now + limit;
     while (!done() && now < end) tick();
     return done();
-  };
+  }
+};
 
-  REQUIRE(run_until([&] { return !client.state().stale; }, 2s));
+}  // namespace
+
+TEST_CASE("dvrk client brings up and servos the simulated arm through the emulation",
+          "[streamer][dvrk][sim]") {
+  InProcessDvrk d(false);
+  DvrkRobotIo& client = *d.client;
+  REQUIRE(d.run_until([&] { return client.talking() && !client.state().stale; }, 2s));
   REQUIRE(client.state_command(StateCommand::kEnable).is_ok());
   REQUIRE(client.state_command(StateCommand::kHome).is_ok());
-  REQUIRE(run_until(
+  REQUIRE(d.run_until(
       [&] {
         const auto& op = client.state().operating_state;
         return op.state == OperatingState::kEnabled && op.is_homed && !op.is_busy;
       },
-      10s));
+      20s));
+  CHECK(client.state().link_problem.empty());
 
   // Servo a slow cosine on yaw and insertion; measured_js must follow within a few mrad.
   const JointPositions start = client.state().measured_js.position;
-  const Timestamp t0 = now;
+  const Timestamp t0 = d.now;
   double max_error = 0.0;
   JointPositions goal = start;
-  while (now < t0 + 2s) {
-    const double s = to_seconds(now - t0);
+  while (d.now < t0 + 2s) {
+    const double s = to_seconds(d.now - t0);
     goal = start;
     goal[0] += 0.1 * (1.0 - std::cos(std::numbers::pi * s / 2.0)) / 2.0;
     goal[2] += 0.01 * (1.0 - std::cos(std::numbers::pi * s / 2.0)) / 2.0;
     REQUIRE(client.servo_jp(goal).is_ok());
-    tick();
+    d.tick();
     max_error = std::max(max_error, std::abs(client.state().measured_js.position[0] - goal[0]));
   }
   for (int i = 0; i < 300; ++i) {  // settle on the last goal
     REQUIRE(client.servo_jp(goal).is_ok());
-    tick();
+    d.tick();
   }
   const JointState& js = client.state().measured_js;
   CHECK(std::abs(js.position[0] - goal[0]) < 2e-3);
   CHECK(std::abs(js.position[2] - goal[2]) < 2e-4);
   CHECK(max_error < 0.02);
   CHECK(client.counters().messages_rejected == 0);
-  CHECK(streamer.counters().datagrams_rejected == 0);
-  // Only the registration `hold` of a DISABLED arm may be refused (the arm needs power to hold).
-  CHECK(streamer.counters().commands_refused <= client.protocol_counters().registrations);
+  CHECK(d.streamer->counters().datagrams_rejected == 0);
+  CHECK(d.streamer->counters().commands_refused == 0);
+  // At 100 Hz: about one servo_jp per streamer period, not ten.
+  const double per_period = static_cast<double>(d.streamer->counters().servo_jp_executed) /
+                            static_cast<double>(d.streamer->counters().periods);
+  CHECK(per_period <= 1.5);
   INFO("max |measured - commanded| yaw during the cosine: " << max_error << " rad");
+}
+
+TEST_CASE("dvrk client sends nothing to upstream's PSM1 example and names what is missing",
+          "[streamer][dvrk][sim]") {
+  InProcessDvrk d(true);
+  DvrkRobotIo& client = *d.client;
+  d.run_until([&] { return !client.state().link_problem.empty() && d.now > 1500ms; }, 3s);
+  CHECK_THAT(client.state().link_problem, Catch::Contains("setpoint_js") &&
+                                              Catch::Contains("local/measured_cp") &&
+                                              Catch::Contains("operating_state"));
+  CHECK_FALSE(client.talking());
+  CHECK(client.state_command(StateCommand::kEnable).code() == StatusCode::kFailedPrecondition);
+  CHECK(d.streamer->counters().datagrams_received == 0);
 }
 
 }  // namespace needlepick

@@ -23,7 +23,10 @@ class UdpTestPeer {
  public:
   using udp = boost::asio::ip::udp;
 
-  UdpTestPeer() : socket_(io_, udp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0)) {
+  UdpTestPeer() : UdpTestPeer("127.0.0.1", 0) {}
+  /// Bound to `address`:`port` (another loopback address such as 127.0.0.2 plays another host).
+  UdpTestPeer(const std::string& address, std::uint16_t port)
+      : socket_(io_, udp::endpoint(boost::asio::ip::make_address(address), port)) {
     socket_.non_blocking(true);
   }
 
