@@ -49,7 +49,10 @@ TEST_CASE("kinematics ik inverts kinematics fk", "[app][cli]") {
     for (const auto& v : row) {
       char b[64];
       std::snprintf(b, sizeof b, "%.17g", v.get<double>());
-      pose += (pose.empty() ? "" : ",") + std::string(b);
+      // Appended piecewise: `"," + std::string(b)` trips GCC 12's -Wrestrict at -O3 (a false
+      // positive in libstdc++'s operator+(const char*, string&&)).
+      if (!pose.empty()) pose += ',';
+      pose += b;
     }
   }
   const Run r = run("kinematics ik --pose " + pose + " --seed 0,0,0.12,0,0,0");

@@ -114,7 +114,11 @@ TEST_CASE("foxglove: one subscribe carries at most kMaxFoxgloveSubscriptions",
   auto subscribe = [](std::size_t n) {
     std::string list;
     for (std::size_t i = 0; i < n; ++i) {
-      list += (i ? "," : "") + std::string(R"({"id":)") + std::to_string(i) + R"(,"channelId":6})";
+      // Appended piecewise: `const char* + std::string` trips GCC 12's -Wrestrict at -O3.
+      if (i != 0) list += ',';
+      list += R"({"id":)";
+      list += std::to_string(i);
+      list += R"(,"channelId":6})";
     }
     return R"({"op":"subscribe","subscriptions":[)" + list + "]}";
   };
