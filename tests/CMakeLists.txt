@@ -19,15 +19,27 @@ function(needlepick_add_test)
     NEEDLEPICK_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   needlepick_target(${T_NAME})
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  # --warn NoTests: a test spec that matches no test case fails instead of passing empty.
   if(T_SERIAL)
-    catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}" RUN_SERIAL TRUE)
+    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoTests
+      PROPERTIES LABELS "${T_LABELS}" RUN_SERIAL TRUE)
   else()
-    catch_discover_tests(${T_NAME} PROPERTIES LABELS "${T_LABELS}")
+    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoTests PROPERTIES LABELS "${T_LABELS}")
   endif()
   if("threaded" IN_LIST T_LABELS)
     add_dependencies(needlepick_threaded_tests ${T_NAME})
   endif()
 endfunction()
+
+# CTest splits test names at ';', so a TEST_CASE named with one would be registered as a spec
+# that matches nothing (and, before --warn NoTests, "pass" without running): refuse it here.
+file(GLOB_RECURSE NEEDLEPICK_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+foreach(source ${NEEDLEPICK_TEST_SOURCES})
+  file(STRINGS ${source} bad_names REGEX "TEST_CASE\\(\"[^\"]*;")
+  if(bad_names)
+    message(FATAL_ERROR "${source}: a TEST_CASE name contains ';' (CTest splits it): ${bad_names}")
+  endif()
+endforeach()
 
 add_subdirectory(unit)
 add_subdirectory(integration)

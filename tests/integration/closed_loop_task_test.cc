@@ -52,7 +52,7 @@ TEST_CASE("closed loop: trials grasp the needle suture-ready, safely", "[integra
   }
 }
 
-TEST_CASE("closed loop: the tool loop off still grasps; same seed, same result",
+TEST_CASE("closed loop: the tool loop off still grasps, and the same seed gives the same result",
           "[integration][task]") {
   TrialRunner runner(setup());
   const TrialResult off = runner.run(0, trial_seed(11, 0), false);

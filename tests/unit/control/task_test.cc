@@ -403,7 +403,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
   CHECK(last->jaw_rad == config.grasp.jaw_open_rad);  // backs off with the jaws open
 }
 
-TEST_CASE("task config: defaults load; a bad field is named", "[control][config]") {
+TEST_CASE("task config: defaults load and a bad field is named", "[control][config]") {
   const TaskConfig c = load_task_config(default_task_config_path());
   CHECK(c.follow.offset_W_z_m == Approx(0.025));
   CHECK(c.grasp.arc_fraction_from_tip == Approx(2.0 / 3.0));

@@ -212,7 +212,7 @@ TEST_CASE("Keyframe script passes through its keyframes", "[firmware_sim][motion
   CHECK_FALSE(motion.sample(at(100.0)).moving);
 }
 
-TEST_CASE("Hold script stays at the nominal pose; tremor stays within its amplitude",
+TEST_CASE("Hold script stays at the nominal pose, tremor stays within its amplitude",
           "[firmware_sim][motion]") {
   AssistantMotionConfig config;
   config.script = MotionScript::kHold;

@@ -53,7 +53,7 @@ TEST_CASE("frame check: changing frames pass, a frozen camera is refused until i
   CHECK(check.identical_run() == 0);
 }
 
-TEST_CASE("frame check: off means identical frames pass; bad settings are named",
+TEST_CASE("frame check: off means identical frames pass, and bad settings are named",
           "[vision][frame_check]") {
   FrameCheckConfig c;
   c.max_identical_frames = 0;
@@ -79,7 +79,7 @@ TEST_CASE("frame check: eyes captured at different times are refused", "[vision]
   CHECK(check.skewed_frames() == 1);
 }
 
-TEST_CASE("stereo resync: in-sync pairs pass through; a lagging eye is re-paired by stamp",
+TEST_CASE("stereo resync: in-sync pairs pass through, a lagging eye is re-paired by stamp",
           "[vision][resync]") {
   StereoResync resync;
   std::vector<cv::Mat> left, right;
