@@ -1,5 +1,6 @@
 #include "firmware_sim/udp_streamer.h"
 
+#include <algorithm>
 #include <array>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -217,6 +218,12 @@ UdpStreamer::UdpStreamer(RobotIo& robot, UdpStreamerConfig cfg)
   }
   if (cfg_.period <= Duration::zero()) throw std::invalid_argument("period must be positive");
   faults_->rng.seed(f.seed);
+  // Upstream keeps its read functions in a std::map: they go out in name order.
+  for (StreamerConfig* c : {&cfg_.arm, cfg_.system ? &*cfg_.system : nullptr}) {
+    if (c == nullptr) continue;
+    std::sort(c->read_commands.begin(), c->read_commands.end(),
+              [](const auto& a, const auto& b) { return a.name < b.name; });
+  }
   // Upstream exits on an unknown type; a command the arm does not provide fails to bind. Both
   // are configuration mistakes the emulation names at once.
   for (const auto& r : cfg_.arm.read_commands) {
@@ -343,6 +350,7 @@ void UdpStreamer::forward_events(Endpoint& e, Timestamp now) {
   last_event_state_ = op;
   if (!forwards || !changed) return;
   Result<std::string> d = crtk_json::encode_robot_item(crtk_json::OperatingStateItem{op, now});
+  op_stamp_ = now;
   if (!d) {
     ++counters_.encode_errors;
     return;
@@ -352,14 +360,52 @@ void UdpStreamer::forward_events(Endpoint& e, Timestamp now) {
 
 void UdpStreamer::send_read_commands(Endpoint& e, Timestamp now) {
   using crtk_json::StateKind;
-  const RobotState& s = robot_.state();
+  const RobotState& live = robot_.state();
+  // What a dVRK arm streams before and between power: it fills its joint states only while
+  // powered with its encoders biased; until it was powered once they are empty (null), and
+  // after a power-off they keep the last values with Valid false and a stamp that no longer
+  // advances. Its setpoint_js and jaw states stay empty until the tool was engaged (here: the
+  // first homing).
+  const OperatingStateReport& op = live.operating_state;
+  if (!last_op_ || !same_report(*last_op_, op)) {
+    last_op_ = op;
+    op_stamp_ = now;  // prmOperatingState is stamped when it changes
+  }
+  const bool powered = op.state == OperatingState::kEnabled ||
+                       op.state == OperatingState::kPaused || op.state == OperatingState::kFault;
+  if (powered) {
+    powered_once_ = true;
+    last_powered_ = live;
+  }
+  if (op.is_homed) tool_engaged_ = true;
+  RobotState s = powered ? live : last_powered_;
+  if (!powered) {
+    s.measured_js.valid = false;
+    s.setpoint_js.valid = false;
+    s.jaw_measured_js.valid = false;
+    s.jaw_setpoint_js.valid = false;
+  }
+  s.operating_state = op;
+  const auto empty_joints = [](const std::string& name, Timestamp stamp) {
+    return "{\"" + name +
+           "\":{\"AutomaticTimestamp\":true,\"Effort\":null,\"Name\":null,\"Position\":null,"
+           "\"Timestamp\":" +
+           std::to_string(to_seconds(stamp)) + ",\"Valid\":false,\"Velocity\":null}}\n";
+  };
   for (const StreamerConfig::Typed& r : e.cfg.read_commands) {
     if (e.system) {
       emit(e, "{\"" + r.name + "\":null}\n");  // mtsBool: cisst writes no JSON for it
       continue;
     }
-    std::optional<crtk_json::RobotItem> item;
     const std::string& n = r.name;
+    const bool joint_state = n == "measured_js" || n == "setpoint_js" || n == "jaw/measured_js" ||
+                             n == "jaw/setpoint_js";
+    const bool needs_tool = n == "setpoint_js" || n == "jaw/measured_js" || n == "jaw/setpoint_js";
+    if (joint_state && (!powered_once_ || (needs_tool && !tool_engaged_))) {
+      emit(e, empty_joints(n, Timestamp{0}));
+      continue;
+    }
+    std::optional<crtk_json::RobotItem> item;
     if (n == "measured_js") item = crtk_json::JointStateItem{StateKind::kMeasured, s.measured_js};
     if (n == "setpoint_js") item = crtk_json::JointStateItem{StateKind::kSetpoint, s.setpoint_js};
     if (n == "local/measured_cp") {
@@ -376,7 +422,7 @@ void UdpStreamer::send_read_commands(Endpoint& e, Timestamp now) {
     }
     if (n == "jaw/measured_js") item = crtk_json::JawItem{StateKind::kMeasured, s.jaw_measured_js};
     if (n == "jaw/setpoint_js") item = crtk_json::JawItem{StateKind::kSetpoint, s.jaw_setpoint_js};
-    if (n == "operating_state") item = crtk_json::OperatingStateItem{s.operating_state, now};
+    if (n == "operating_state") item = crtk_json::OperatingStateItem{s.operating_state, op_stamp_};
     if (!item) continue;  // refused by the constructor
     Result<std::string> d = crtk_json::encode_robot_item(*item);
     if (!d) {

@@ -168,6 +168,12 @@ class UdpStreamer {
   std::optional<Timestamp> next_period_;
   std::optional<OperatingStateReport> last_event_state_;
   bool home_after_enable_ = false;
+  // What a real arm streams before and between power (send_read_commands).
+  std::optional<OperatingStateReport> last_op_;
+  Timestamp op_stamp_{0};
+  bool powered_once_ = false;
+  bool tool_engaged_ = false;
+  RobotState last_powered_;
 };
 
 }  // namespace needlepick

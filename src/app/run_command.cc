@@ -222,7 +222,7 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   }
   const pipeline::RobotSnapshot& r = runner.robot();
   // The arm was heard but the link is not usable (a tool or state that stayed wrong).
-  if (fresh && r.link_problem[0] != '\0') {
+  if (fresh && r.link_problem[0] != '\0' && r.link_problem_is_config) {
     runner.stop();
     throw CliError("robot_link", "robot bring-up failed: " + std::string(r.link_problem.data()), 1);
   }

@@ -55,6 +55,7 @@ RobotState RobotSnapshot::to_state() const {
   s.last_update = stamp;
   s.seq = seq;
   s.link_problem = std::string(link_problem.data());
+  s.link_problem_is_config = link_problem_is_config;
   return s;
 }
 
@@ -233,6 +234,7 @@ void RealtimeRunner::control_loop() {
                      snap.link_problem.size() - 1) != 0) {
       copy_text(snap.link_problem, state.link_problem);
     }
+    snap.link_problem_is_config = state.link_problem_is_config;
     snap.measured = state.measured_js.position;
     snap.setpoint = state.setpoint_js.position;
     snap.jaw_measured_rad = state.jaw_measured_js.position_rad;

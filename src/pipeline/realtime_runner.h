@@ -65,6 +65,7 @@ struct RobotSnapshot {
   RobotIoCounters link;
   /// RobotState::link_problem ("" when none): why the backend will not let the arm move.
   std::array<char, 512> link_problem{};
+  bool link_problem_is_config = false;
   RobotState to_state() const;
 };
 

@@ -204,8 +204,21 @@ Result<RobotItem> decode_joint_state(const json& payload, std::string_view name,
   std::size_t count = 0;
   JointStateItem item;
   item.kind = kind;
-  Status s = read_joint_array(member(payload, "Position"), field(name, "Position"), false, count,
-                              position);
+  const json* position_json = member(payload, "Position");
+  if (position_json != nullptr &&
+      (position_json->is_null() || (position_json->is_array() && position_json->empty()))) {
+    // A dVRK arm that was never powered since its start streams empty (null) vectors: present,
+    // not ready. Only the stamp and Valid are read.
+    item.joint_count = 0;
+    item.names_known = false;
+    Status st =
+        read_timestamp(member(payload, "Timestamp"), field(name, "Timestamp"), item.value.stamp);
+    if (st) st = read_bool(member(payload, "Valid"), field(name, "Valid"), item.value.valid);
+    if (!st) return st;
+    item.value.valid = false;
+    return RobotItem{item};
+  }
+  Status s = read_joint_array(position_json, field(name, "Position"), false, count, position);
   if (s) s = check_names(member(payload, "Name"), field(name, "Name"), count);
   if (s) {
     s = read_joint_array(member(payload, "Velocity"), field(name, "Velocity"), true, count,
@@ -221,9 +234,11 @@ Result<RobotItem> decode_joint_state(const json& payload, std::string_view name,
   item.joint_count = static_cast<int>(count);
   const json* names = member(payload, "Name");
   if (names != nullptr && !names->is_null()) {
+    // dVRK 2.3 on: yaw, pitch, …; 2.0–2.2: outer_yaw, outer_pitch, … (the same joints).
     item.names_known = count == kPsmJointCount;
     for (std::size_t i = 0; item.names_known && i < count; ++i) {
-      item.names_known = (*names)[i].get_ref<const std::string&>() == kPsmJointNames[i];
+      const std::string& n = (*names)[i].get_ref<const std::string&>();
+      item.names_known = n == kPsmJointNames[i] || n == "outer_" + std::string(kPsmJointNames[i]);
     }
   }
   if (count != kPsmJointCount) {
@@ -244,6 +259,18 @@ Result<RobotItem> decode_joint_state(const json& payload, std::string_view name,
 
 Result<RobotItem> decode_jaw(const json& payload, std::string_view name, StateKind kind) {
   if (Status s = require_object(payload, name); !s) return s;
+  const json* position_json = member(payload, "Position");
+  if (position_json != nullptr &&
+      (position_json->is_null() || (position_json->is_array() && position_json->empty()))) {
+    // No tool engaged yet: the dVRK streams an empty jaw state. Present, not valid.
+    JawItem empty;
+    empty.kind = kind;
+    Status st =
+        read_timestamp(member(payload, "Timestamp"), field(name, "Timestamp"), empty.value.stamp);
+    if (!st) return st;
+    empty.value.valid = false;
+    return RobotItem{empty};
+  }
   std::array<double, 1> position{};
   std::array<double, 1> velocity{};
   std::array<double, 1> effort{};

@@ -50,14 +50,15 @@ inline constexpr std::array<std::string_view, kPsmJointCount> kPsmJointNames{
     "yaw", "pitch", "insertion", "roll", "wrist_pitch", "wrist_yaw"};
 
 /// `measured_js` / `setpoint_js` (cisst prmStateJoint). `joint_count` is the length of
-/// Position as streamed; `value` holds the joints only when there are six (else its positions
-/// are zero and `value.valid` is false: a tool needlepick does not drive). A missing, null or
+/// Position as streamed (0 for the null Position of an arm never powered since the dVRK
+/// started); `value` holds the joints only when there are six (else its positions are zero and
+/// `value.valid` is false: not ready, or a tool needlepick does not drive). A missing, null or
 /// empty Velocity or Effort (cisst sends null for an empty vector) decodes as zeros.
 struct JointStateItem {
   StateKind kind = StateKind::kMeasured;
   JointState value;
   int joint_count = kPsmJointCount;
-  /// "Name" was absent or exactly kPsmJointNames.
+  /// "Name" was absent, kPsmJointNames (dVRK 2.3 on), or the same with "outer_" (2.0–2.2).
   bool names_known = true;
 };
 

@@ -218,6 +218,23 @@ bool DvrkLink::is_newer(LinkState& s, std::size_t kind, Timestamp stamp) {
   return true;
 }
 
+void DvrkLink::mark_seen(LinkState& s, std::string_view name) {
+  static constexpr std::array<std::pair<std::string_view, DvrkItem>, 9> kNames{{
+      {"measured_js", DvrkItem::kMeasuredJs},
+      {"setpoint_js", DvrkItem::kSetpointJs},
+      {"local/measured_cp", DvrkItem::kLocalMeasuredCp},
+      {"local/setpoint_cp", DvrkItem::kLocalSetpointCp},
+      {"measured_cp", DvrkItem::kMeasuredCp},
+      {"setpoint_cp", DvrkItem::kSetpointCp},
+      {"jaw/measured_js", DvrkItem::kJawMeasuredJs},
+      {"jaw/setpoint_js", DvrkItem::kJawSetpointJs},
+      {"operating_state", DvrkItem::kOperatingState},
+  }};
+  for (const auto& [n, item] : kNames) {
+    if (n == name) s.seen_items |= bit(item);
+  }
+}
+
 bool DvrkLink::apply(LinkState& s, const crtk_json::RobotItem& item) {
   using crtk_json::StateKind;
   RobotState& r = s.robot;
@@ -289,8 +306,12 @@ void DvrkLink::receive_arm(LinkState& s, Timestamp now, bool& changed) {
       continue;
     }
     ++s.counters.messages_received;
-    const Result<crtk_json::RobotItem> item =
-        crtk_json::decode_robot_item(std::string_view(k.buffer.data(), n));
+    const std::string_view datagram(k.buffer.data(), n);
+    // An item that arrives is configured, whether or not its value decodes.
+    if (const Result<std::string> name = crtk_json::decode_item_name(datagram)) {
+      mark_seen(s, *name);
+    }
+    const Result<crtk_json::RobotItem> item = crtk_json::decode_robot_item(datagram);
     if (!item) {
       reject(s, item.status().message());
       continue;
@@ -298,11 +319,16 @@ void DvrkLink::receive_arm(LinkState& s, Timestamp now, bool& changed) {
     // The streamer takes commands on the socket it sends from: answer there.
     k.arm_destination = k.sender;
     last_receive_ = now;
+    ++s.heard_seq;
     if (reset_ordering) {
       for (auto& newest : newest_) newest.reset();
       reset_ordering = false;
     }
-    if (apply(s, *item)) ++s.update_seq;
+    if (apply(s, *item)) {
+      ++s.update_seq;
+      const auto* js = std::get_if<crtk_json::JointStateItem>(&*item);
+      if (js != nullptr && js->kind == crtk_json::StateKind::kMeasured) ++s.measured_seq;
+    }
   }
 }
 

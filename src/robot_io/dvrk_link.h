@@ -83,6 +83,11 @@ struct LinkState {
   bool operating_state_undefined = false;
   /// Increases with every applied (new) state item.
   std::uint64_t update_seq = 0;
+  /// Increases with every valid datagram from the arm streamer, new or not: the streamer is
+  /// alive (a DISABLED dVRK arm repeats the same measured_js, stamp and all, every period).
+  std::uint64_t heard_seq = 0;
+  /// Increases with every measured_js newer than the last: the arm's encoders are being read.
+  std::uint64_t measured_seq = 0;
   /// The system streamer has been heard (its commands have a destination).
   bool system_heard = false;
   /// Why the last rejected datagram was rejected ("" if none was); truncated.
@@ -144,6 +149,7 @@ class DvrkLink {
   void receive_system(LinkState& s);
   void send_commands(LinkState& s);
   bool apply(LinkState& s, const crtk_json::RobotItem& item);
+  static void mark_seen(LinkState& s, std::string_view name);
   bool is_newer(LinkState& s, std::size_t kind, Timestamp stamp);
   void reject(LinkState& s, const std::string& why);
 

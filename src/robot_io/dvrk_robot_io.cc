@@ -55,7 +55,14 @@ Status DvrkRobotIo::activate() {
   state_.link_problem.reserve(512);
   state_.operating_state.sub_state.reserve(64);
   link_ = LinkState{};
+  // Room for the longest dVRK sub-state (CALIBRATING_ENCODERS_FROM_POTS): copying the I/O
+  // thread's state into these never allocates on the control thread.
+  link_.robot.operating_state.sub_state.reserve(64);
+  link_.robot.link_problem.reserve(64);
   seen_update_seq_ = 0;
+  seen_heard_seq_ = 0;
+  seen_measured_seq_ = 0;
+  last_measured_.reset();
   first_heard_.reset();
   talking_ = false;
   problem_ = Problem::kNone;
@@ -81,9 +88,19 @@ Status DvrkRobotIo::deactivate() {
   return Status::ok();
 }
 
+bool DvrkRobotIo::state_commands_allowed() const {
+  return link_.system_heard && state_.operating_state_received && !link_.operating_state_undefined;
+}
+
 DvrkRobotIo::Problem DvrkRobotIo::diagnose(Timestamp now) const {
   if (link_.seen_items == 0) return Problem::kNoState;
-  if ((link_.seen_items & bit(DvrkItem::kMeasuredJs)) != 0) {
+  // A streamer without an item never starts sending it: named first, whatever the arm's state.
+  std::uint32_t required = 0;
+  for (const DvrkRequiredItem& r : kDvrkRequiredItems) required |= bit(r.item);
+  const bool grace_over = first_heard_ && now - *first_heard_ >= cfg_.items_grace;
+  if ((link_.seen_items & required) != required && grace_over) return Problem::kMissingItems;
+  if ((link_.seen_items & bit(DvrkItem::kMeasuredJs)) != 0 && link_.heard_seq > 0) {
+    if (link_.joint_count == 0) return Problem::kMeasuredInvalid;  // never powered: null joints
     if (link_.joint_count != kPsmJointCount) return Problem::kJointCount;
     if (!link_.joint_names_known) return Problem::kUnknownJoints;
     if (!state_.measured_js.valid || !state_.measured_js.position.all_finite()) {
@@ -91,10 +108,6 @@ DvrkRobotIo::Problem DvrkRobotIo::diagnose(Timestamp now) const {
     }
   }
   if (link_.operating_state_undefined) return Problem::kUndefined;
-  std::uint32_t required = 0;
-  for (const DvrkRequiredItem& r : kDvrkRequiredItems) required |= bit(r.item);
-  const bool grace_over = first_heard_ && now - *first_heard_ >= cfg_.items_grace;
-  if ((link_.seen_items & required) != required && grace_over) return Problem::kMissingItems;
   if (!state_.operating_state_received) return Problem::kNoOperatingState;
   if ((link_.seen_items & bit(DvrkItem::kMeasuredJs)) == 0) return Problem::kNoState;
   return Problem::kNone;
@@ -120,11 +133,12 @@ void DvrkRobotIo::describe(Problem p) {
       break;
     case Problem::kUnknownJoints:
       m = "measured_js names are not the dVRK 2.x PSM joints (yaw, pitch, insertion, roll, "
-          "wrist_pitch, wrist_yaw): unknown tool or dVRK version";
+          "wrist_pitch, wrist_yaw, or outer_yaw … before 2.3): unknown tool or dVRK version";
       break;
     case Problem::kMeasuredInvalid:
-      m = "measured_js is not valid (Valid false or non-finite): the arm is not reading its "
-          "encoders";
+      m = "measured_js is not valid yet (Valid false): the arm is not powered or its encoders "
+          "are not biased; enable it (through the system streamer) or power it in the dVRK "
+          "console";
       break;
     case Problem::kNoOperatingState:
       m = "operating state unknown: no operating_state received; add {\"name\": "
@@ -167,14 +181,25 @@ Status DvrkRobotIo::read(Timestamp now) {
   link_.counters.reads = reads;
   link_.counters.writes = writes;
   link_.counters.stale_transitions = stale_transitions;
-  if (link_.update_seq != seen_update_seq_) {
-    seen_update_seq_ = link_.update_seq;
+  if (link_.heard_seq != seen_heard_seq_) {
+    seen_heard_seq_ = link_.heard_seq;
     if (!first_heard_) first_heard_ = now;
     state_.last_update = now;
+  }
+  if (link_.update_seq != seen_update_seq_) {
+    seen_update_seq_ = link_.update_seq;
     ++state_.seq;
   }
+  if (link_.measured_seq != seen_measured_seq_) {
+    seen_measured_seq_ = link_.measured_seq;
+    last_measured_ = now;
+  }
   const bool heard = first_heard_.has_value();
-  const bool stale = !heard || now - state_.last_update > cfg_.stale_after;
+  // Stale: the streamer fell silent, or an ENABLED arm's joints stopped advancing (a DISABLED
+  // dVRK arm repeats one measured_js, stamp and all, and that is not a stale link).
+  const bool measured_frozen = state_.operating_state.state == OperatingState::kEnabled &&
+                               (!last_measured_ || now - *last_measured_ > cfg_.stale_after);
+  const bool stale = !heard || now - state_.last_update > cfg_.stale_after || measured_frozen;
   if (stale && !state_.stale && heard) ++link_.counters.stale_transitions;
   state_.stale = stale;
 
@@ -182,6 +207,9 @@ Status DvrkRobotIo::read(Timestamp now) {
   if (p != problem_ || (p == Problem::kMissingItems && link_.seen_items != described_missing_)) {
     problem_ = p;
     describe(p);
+    state_.link_problem_is_config = p == Problem::kJointCount || p == Problem::kUnknownJoints ||
+                                    p == Problem::kUndefined || p == Problem::kMissingItems ||
+                                    p == Problem::kNoOperatingState;
   }
   // Talking: a valid measured_js of a tool we drive and a defined operating state were heard,
   // so the arm knows where to hold and commands may go (motion needs more, see
@@ -209,16 +237,10 @@ Status DvrkRobotIo::write(Timestamp now) {
       result = Status{StatusCode::kUnavailable, "dvrk: command queue to the I/O thread is full"};
     }
   };
-  if (!talking_) {
-    // Nothing of any kind before a valid measured_js and a known operating state.
-    queued_state_count_ = 0;
-    pending_motion_.reset();
-    pending_jaw_rad_.reset();
-    hold_pending_ = false;
-    return result;
-  }
   using K = LinkCommand::Kind;
-  for (std::size_t i = 0; i < queued_state_count_; ++i) {
+  // Power and homing go to the system streamer once it and the arm's (defined) operating state
+  // were heard: an arm that was never powered streams no valid joints yet.
+  for (std::size_t i = 0; state_commands_allowed() && i < queued_state_count_; ++i) {
     switch (queued_state_commands_[i]) {
       case StateCommand::kEnable:
         send(LinkCommand{K::kPowerOn, {}, 0.0});
@@ -234,10 +256,18 @@ Status DvrkRobotIo::write(Timestamp now) {
     }
   }
   queued_state_count_ = 0;
+  if (!talking_) {
+    // Nothing to the arm before a valid measured_js and a known operating state.
+    pending_motion_.reset();
+    pending_jaw_rad_.reset();
+    hold_pending_ = false;
+    return result;
+  }
   if (hold_pending_) {
     send(LinkCommand{K::kHold, {}, 0.0});
     hold_pending_ = false;
     pending_motion_.reset();
+    pending_jaw_rad_.reset();  // hold means the jaw too
   }
   const bool servo_due =
       !last_servo_sent_ || now - *last_servo_sent_ >= servo_period_ || now < *last_servo_sent_;
@@ -299,9 +329,15 @@ Status DvrkRobotIo::state_command_supported(StateCommand command) const {
 Status DvrkRobotIo::state_command(StateCommand command) {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
   if (Status s = state_command_supported(command); !s) return s;
-  if (!talking_) {
+  if (!link_.system_heard) {
     return Status{StatusCode::kUnavailable,
-                  std::string(state_command_name(command)) + ": the arm has not been heard yet"};
+                  std::string(state_command_name(command)) +
+                      ": the system streamer has not been heard yet (its \"ip\"/\"port\" must be " +
+                      cfg_.system_listen + ")"};
+  }
+  if (!state_commands_allowed()) {
+    return Status{StatusCode::kUnavailable, std::string(state_command_name(command)) +
+                                                ": the arm's operating state is not known yet"};
   }
   if (queued_state_count_ == kMaxQueuedStateCommands) {
     return Status{StatusCode::kUnavailable, "too many state commands queued before write()"};

@@ -13,15 +13,19 @@
 //    `state().link_problem`;
 //  * once the first state datagram is `items_grace` old, every item needlepick needs that never
 //    arrived is named in link_problem, with what to add to the streamer's read-commands;
-//  * the robot is stale when no new state item arrived for `stale_after` (caller's clock).
+//  * the robot is stale when no valid datagram arrived for `stale_after` (caller's clock), or
+//    when an ENABLED arm's measured_js stopped advancing for as long (a DISABLED dVRK arm
+//    repeats one measured_js, stamp and all: that alone is not stale).
 // Motion commands are refused unless the robot is fresh, has no link problem, and is ENABLED
 // and homed. servo_jp / jaw/servo_jp go out at `servo_rate_hz` (the streamer executes what
 // arrived once per period, the last of a burst winning); hold goes out at once.
 //
 // State commands: the arm's `state_command` takes a string, which the streamer cannot pass, so
 // enable / home / disable become the system streamer's `power_on` / `home` / `power_off` when
-// `system_listen` is configured; otherwise they are refused (the operator powers and homes the
-// arm in the dVRK console). unhome, pause and resume are never available.
+// `system_listen` is configured (and it and the arm's defined state were heard: a cold arm
+// streams no valid joints until it is powered); otherwise they are refused (the operator powers
+// and homes the arm in the dVRK console). unhome, pause and resume are never available. Note
+// that the system's commands act on every arm of the dVRK, not only this PSM.
 #pragma once
 
 #include <cstdint>
@@ -105,6 +109,8 @@ class DvrkRobotIo final : public RobotIo {
     kMissingItems,
   };
   Problem diagnose(Timestamp now) const;
+  /// power_on / home / power_off may go: the system streamer and a defined state were heard.
+  bool state_commands_allowed() const;
   void describe(Problem p);
   Status check_motion_allowed(std::string_view what) const;
   bool post(const LinkCommand& c);
@@ -117,7 +123,10 @@ class DvrkRobotIo final : public RobotIo {
   LinkState link_;
   RobotState state_;
   std::uint64_t seen_update_seq_ = 0;
+  std::uint64_t seen_heard_seq_ = 0;
+  std::uint64_t seen_measured_seq_ = 0;
   std::optional<Timestamp> first_heard_;
+  std::optional<Timestamp> last_measured_;
   bool talking_ = false;
   Problem problem_ = Problem::kNone;
   std::uint32_t described_missing_ = 0;

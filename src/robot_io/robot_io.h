@@ -93,6 +93,9 @@ struct RobotState {
   /// measured_js, an unsupported tool, an UNDEFINED or unknown operating state. Motion commands
   /// are refused while it is set.
   std::string link_problem;
+  /// link_problem is one of configuration (an item the streamer does not send, an unsupported
+  /// tool, an UNDEFINED state), not a state the arm passes through (not powered yet).
+  bool link_problem_is_config = false;
 };
 
 /// Counters every backend keeps, reported as telemetry and in test figures.

@@ -246,8 +246,14 @@ class Session {
   /// lossy link can drop them: repeated, as needlepick's bring-up does, while the arm shows no
   /// sign of having got them (DISABLED and not powering, or ENABLED, not homed and not homing).
   bool enable_and_home() {
-    // Nothing is sent before the arm has been heard (a valid measured_js and operating_state).
-    REQUIRE(run_until([&] { return client_->talking(); }, 10s));
+    // The emulated arm starts cold (never powered: no valid joints yet), as a dVRK does; power
+    // and homing go once it and the system streamer have been heard.
+    REQUIRE(run_until(
+        [&] {
+          return !client_->state().stale && client_->state().operating_state_received &&
+                 client_->protocol_counters().system_received > 0;
+        },
+        10s));
     const Timestamp t0 = clock_.now();
     request(StateCommand::kEnable);
     request(StateCommand::kHome);
@@ -652,7 +658,8 @@ TEST_CASE("a state_command string sent by hand to firmware_sim's streamer is ign
   };
   Session session(options);
   DvrkRobotIo& client = session.client();
-  REQUIRE(session.run_until([&] { return client.talking(); }, 5s));
+  REQUIRE(session.run_until(
+      [&] { return !client.state().stale && client.state().operating_state_received; }, 5s));
   REQUIRE(client.state().operating_state.state == OperatingState::kDisabled);
 
   UdpTestPeer hand;

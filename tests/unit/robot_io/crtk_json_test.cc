@@ -288,7 +288,6 @@ TEST_CASE("hostile robot datagrams are rejected without throwing", "[crtk_json][
       {"missing Position", js(tail)},
       {"missing Timestamp", js(pos6 + R"(,"Valid":true)")},
       {"missing Valid", js(pos6 + R"(,"Timestamp":1.5)")},
-      {"no positions", js(R"("Position":[],)" + tail)},
       {"17 positions", js(R"("Position":[0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0],)" + tail)},
       {"velocity of another length", js(R"("Position":[0,0,0,0,0,0],"Velocity":[0,0],)" + tail)},
       {"5 velocities", js(pos6 + R"(,"Velocity":[0,0,0,0,0],)" + tail)},
@@ -371,13 +370,35 @@ TEST_CASE("joint states of other tools decode with their count and are not valid
   CHECK(js6.names_known);
   CHECK(js6.value.valid);
   CHECK(js6.value.position[0] == 0.1);
-  // 1.x names: six joints, but not the names we drive.
+  // dVRK 2.0–2.2 names: the same six joints.
   const Result<RobotItem> old = decode_robot_item(
       R"({"measured_js":{"Name":["outer_yaw","outer_pitch","outer_insertion","outer_roll",)"
       R"("outer_wrist_pitch","outer_wrist_yaw"],"Position":[0,0,0.1,0,0,0],"Timestamp":1,)"
       R"("Valid":true}})");
   REQUIRE(old.is_ok());
-  CHECK_FALSE(std::get<JointStateItem>(*old).names_known);
+  CHECK(std::get<JointStateItem>(*old).names_known);
+  // Other names: not a tool we drive.
+  const Result<RobotItem> other = decode_robot_item(
+      R"({"measured_js":{"Name":["a","b","c","d","e","f"],"Position":[0,0,0.1,0,0,0],)"
+      R"("Timestamp":1,"Valid":true}})");
+  REQUIRE(other.is_ok());
+  CHECK_FALSE(std::get<JointStateItem>(*other).names_known);
+  // An arm never powered since the dVRK started: null vectors, present but not ready.
+  for (const char* d :
+       {R"({"measured_js":{"AutomaticTimestamp":true,"Effort":null,"Name":null,"Position":null,)"
+        R"("Timestamp":0,"Valid":false,"Velocity":null}})",
+        R"({"measured_js":{"Position":[],"Timestamp":1.5,"Valid":true}})"}) {
+    INFO(d);
+    const Result<RobotItem> cold = decode_robot_item(d);
+    REQUIRE(cold.is_ok());
+    CHECK(std::get<JointStateItem>(*cold).joint_count == 0);
+    CHECK_FALSE(std::get<JointStateItem>(*cold).value.valid);
+  }
+  const Result<RobotItem> no_jaw = decode_robot_item(
+      R"({"jaw/setpoint_js":{"Effort":null,"Name":null,"Position":null,"Timestamp":0,)"
+      R"("Valid":false,"Velocity":null}})");
+  REQUIRE(no_jaw.is_ok());
+  CHECK_FALSE(std::get<JawItem>(*no_jaw).value.valid);
   // UNDEFINED and an unstamped event.
   const Result<RobotItem> op = decode_robot_item(
       R"({"operating_state":{"AutomaticTimestamp":true,"IsBusy":false,"IsHomed":false,)"

@@ -276,8 +276,7 @@ TEST_CASE("dvrk: UNDEFINED, snake-like and unknown tools are not ready, with a r
   }
   SECTION("six joints with other names") {
     f.stream_all(1.0);
-    f.streamer.send_to(R"({"measured_js":{"Name":["outer_yaw","outer_pitch","outer_insertion",)"
-                       R"("outer_roll","outer_wrist_pitch","outer_wrist_yaw"],)"
+    f.streamer.send_to(R"({"measured_js":{"Name":["j1","j2","j3","j4","j5","j6"],)"
                        R"("Position":[0,0,0.1,0,0,0],"Timestamp":2.0,"Valid":true}})",
                        f.client.arm_port());
     f.read_until([&] { return !f.client.state().link_problem.empty(); });
@@ -488,6 +487,76 @@ TEST_CASE("dvrk: deactivate holds a talking arm, configure names bad settings", 
   CHECK_THAT(s.message(), Catch::Contains("binding dvrk.arm_listen"));
   std::unique_ptr<RobotIo> io = make_dvrk_robot_io(loopback_config());
   CHECK(io->backend() == "dvrk");
+}
+
+}  // namespace needlepick
+
+namespace needlepick {
+
+TEST_CASE("dvrk: a cold arm (never powered) is heard, not stale, and can be powered on", "[dvrk]") {
+  Fixture f(loopback_config(true));
+  UdpTestPeer system;
+  // Before the system streamer is heard, a state command is refused, not dropped.
+  f.stream(operating_state(OperatingState::kDisabled, false, 0.0));
+  f.read_until_received(1);
+  const Status early = f.client.state_command(StateCommand::kEnable);
+  CHECK(early.code() == StatusCode::kUnavailable);
+  CHECK_THAT(early.message(), Catch::Contains("system streamer has not been heard"));
+  // What a dVRK streams for an arm never powered since it started: null vectors, the same stamp
+  // every period; and the system streamer's heartbeat.
+  const std::string cold_js =
+      R"({"measured_js":{"AutomaticTimestamp":true,"Effort":null,"Name":null,"Position":null,)"
+      R"("Timestamp":0,"Valid":false,"Velocity":null}})"
+      "\n";
+  for (int period = 0; period < 3; ++period) {
+    f.streamer.send_to(cold_js, f.client.arm_port());
+    system.send_to("{\"calibration_mode\":null}\n", f.client.system_port());
+    f.now += 10ms;
+    f.read_until([&] {
+      return f.client.protocol_counters().system_received >= static_cast<std::uint64_t>(period + 1);
+    });
+  }
+  f.read_until([&] { return f.client.counters().messages_received >= 4; });
+  CHECK_FALSE(f.client.state().stale);  // a DISABLED arm repeating itself is alive
+  CHECK_THAT(f.client.state().link_problem, Catch::Contains("not valid yet"));
+  CHECK_THAT(f.client.state().link_problem, Catch::Contains("not powered"));
+  CHECK_FALSE(f.client.talking());
+  CHECK_FALSE(f.client.hold().is_ok());  // nothing to the arm
+  REQUIRE(f.client.state_command(StateCommand::kEnable).is_ok());
+  REQUIRE(f.client.write(f.now).is_ok());
+  const std::optional<std::string> on = system.receive();
+  REQUIRE(on.has_value());
+  CHECK(*on == R"({"power_on":""})");
+  CHECK(f.commands().empty());
+}
+
+TEST_CASE("dvrk: an ENABLED arm whose joints stop advancing is stale", "[dvrk]") {
+  Fixture f;
+  f.stream_all(1.0);
+  REQUIRE(f.client.read(f.now).is_ok());
+  // The same measured_js again and again (the streamer alive, the arm's clock stopped).
+  for (int i = 0; i < 8; ++i) {
+    f.now += 10ms;
+    f.stream(measured_js(1.0, 0.05));
+    f.read_until(
+        [&] { return f.client.counters().duplicates >= static_cast<std::uint64_t>(i + 1); });
+  }
+  CHECK(f.client.state().stale);
+  CHECK(f.client.servo_jp(kQ).code() == StatusCode::kStale);
+}
+
+TEST_CASE("dvrk: hold also drops a pending jaw setpoint", "[dvrk]") {
+  DvrkRobotIoConfig cfg = loopback_config();
+  cfg.stale_after = 10s;
+  Fixture f(cfg);
+  f.stream_all(1.0);
+  REQUIRE(f.client.read(f.now).is_ok());
+  REQUIRE(f.client.jaw_servo_jp(0.3).is_ok());
+  REQUIRE(f.client.hold().is_ok());
+  REQUIRE(f.client.write(f.now).is_ok());
+  const std::vector<std::string> sent = f.commands();
+  REQUIRE(sent.size() == 1);
+  CHECK(std::holds_alternative<crtk_json::Hold>(decode(sent[0])));
 }
 
 }  // namespace needlepick

@@ -472,7 +472,11 @@ TEST_CASE("dvrk client brings up and servos the simulated arm through the emulat
           "[streamer][dvrk][sim]") {
   InProcessDvrk d(false);
   DvrkRobotIo& client = *d.client;
-  REQUIRE(d.run_until([&] { return client.talking() && !client.state().stale; }, 2s));
+  // The emulated arm starts cold, as a dVRK that was never powered: heard, not valid yet.
+  REQUIRE(d.run_until(
+      [&] { return !client.state().stale && client.protocol_counters().system_received > 0; }, 2s));
+  CHECK_FALSE(client.talking());
+  CHECK_THAT(client.state().link_problem, Catch::Contains("not valid yet"));
   REQUIRE(client.state_command(StateCommand::kEnable).is_ok());
   REQUIRE(client.state_command(StateCommand::kHome).is_ok());
   REQUIRE(d.run_until(
