@@ -324,11 +324,7 @@ void DvrkLink::receive_arm(LinkState& s, Timestamp now, bool& changed) {
       for (auto& newest : newest_) newest.reset();
       reset_ordering = false;
     }
-    if (apply(s, *item)) {
-      ++s.update_seq;
-      const auto* js = std::get_if<crtk_json::JointStateItem>(&*item);
-      if (js != nullptr && js->kind == crtk_json::StateKind::kMeasured) ++s.measured_seq;
-    }
+    if (apply(s, *item)) ++s.update_seq;
   }
 }
 

@@ -86,8 +86,6 @@ struct LinkState {
   /// Increases with every valid datagram from the arm streamer, new or not: the streamer is
   /// alive (a DISABLED dVRK arm repeats the same measured_js, stamp and all, every period).
   std::uint64_t heard_seq = 0;
-  /// Increases with every measured_js newer than the last: the arm's encoders are being read.
-  std::uint64_t measured_seq = 0;
   /// The system streamer has been heard (its commands have a destination).
   bool system_heard = false;
   /// Why the last rejected datagram was rejected ("" if none was); truncated.

@@ -61,8 +61,8 @@ Status DvrkRobotIo::activate() {
   link_.robot.link_problem.reserve(64);
   seen_update_seq_ = 0;
   seen_heard_seq_ = 0;
-  seen_measured_seq_ = 0;
-  last_measured_.reset();
+  last_heard_.reset();
+  last_new_.reset();
   first_heard_.reset();
   talking_ = false;
   problem_ = Problem::kNone;
@@ -184,22 +184,22 @@ Status DvrkRobotIo::read(Timestamp now) {
   if (link_.heard_seq != seen_heard_seq_) {
     seen_heard_seq_ = link_.heard_seq;
     if (!first_heard_) first_heard_ = now;
-    state_.last_update = now;
+    last_heard_ = now;
   }
   if (link_.update_seq != seen_update_seq_) {
     seen_update_seq_ = link_.update_seq;
+    last_new_ = now;
     ++state_.seq;
   }
-  if (link_.measured_seq != seen_measured_seq_) {
-    seen_measured_seq_ = link_.measured_seq;
-    last_measured_ = now;
-  }
   const bool heard = first_heard_.has_value();
-  // Stale: the streamer fell silent, or an ENABLED arm's joints stopped advancing (a DISABLED
-  // dVRK arm repeats one measured_js, stamp and all, and that is not a stale link).
-  const bool measured_frozen = state_.operating_state.state == OperatingState::kEnabled &&
-                               (!last_measured_ || now - *last_measured_ > cfg_.stale_after);
-  const bool stale = !heard || now - state_.last_update > cfg_.stale_after || measured_frozen;
+  // Fresh state: for an ENABLED arm, an item newer than the last of its kind (its clock runs);
+  // otherwise any valid datagram (a DISABLED dVRK arm repeats one sample, stamp and all).
+  if (heard) {
+    state_.last_update = state_.operating_state.state == OperatingState::kEnabled && last_new_
+                             ? *last_new_
+                             : *last_heard_;
+  }
+  const bool stale = !heard || now - state_.last_update > cfg_.stale_after;
   if (stale && !state_.stale && heard) ++link_.counters.stale_transitions;
   state_.stale = stale;
 

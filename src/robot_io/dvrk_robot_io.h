@@ -13,9 +13,9 @@
 //    `state().link_problem`;
 //  * once the first state datagram is `items_grace` old, every item needlepick needs that never
 //    arrived is named in link_problem, with what to add to the streamer's read-commands;
-//  * the robot is stale when no valid datagram arrived for `stale_after` (caller's clock), or
-//    when an ENABLED arm's measured_js stopped advancing for as long (a DISABLED dVRK arm
-//    repeats one measured_js, stamp and all: that alone is not stale).
+//  * the robot is stale when, for `stale_after` (caller's clock), no valid datagram arrived or,
+//    for an ENABLED arm, no item newer than the last of its kind (its clock stopped); a
+//    DISABLED dVRK arm repeats one sample, stamp and all, and that alone is not stale.
 // Motion commands are refused unless the robot is fresh, has no link problem, and is ENABLED
 // and homed. servo_jp / jaw/servo_jp go out at `servo_rate_hz` (the streamer executes what
 // arrived once per period, the last of a burst winning); hold goes out at once.
@@ -124,9 +124,9 @@ class DvrkRobotIo final : public RobotIo {
   RobotState state_;
   std::uint64_t seen_update_seq_ = 0;
   std::uint64_t seen_heard_seq_ = 0;
-  std::uint64_t seen_measured_seq_ = 0;
   std::optional<Timestamp> first_heard_;
-  std::optional<Timestamp> last_measured_;
+  std::optional<Timestamp> last_heard_;  // any valid datagram
+  std::optional<Timestamp> last_new_;    // an item newer than the last of its kind
   bool talking_ = false;
   Problem problem_ = Problem::kNone;
   std::uint32_t described_missing_ = 0;
