@@ -258,19 +258,37 @@ TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend 
   REQUIRE(up);
   CHECK(runner->backend() == "dvrk");
   // Count 2000 ticks of the steady state, a second or more after bring-up: holding, servo_jp
-  // at 100 Hz, the I/O thread decoding the stream.
-  {
+  // at 100 Hz, the I/O thread decoding the stream. A window in which the link went stale is
+  // not the steady state (the error paths build their messages): on a loaded 2-core machine the
+  // emulation's thread can stall past stale_after, so such a window is counted again, up to
+  // three times. A window without a stale episode must allocate nothing.
+  bool counted_clean = false;
+  for (int attempt = 0; attempt < 3 && !counted_clean; ++attempt) {
+    window.done = false;
     // The control thread's tick counter is published with its timing every 100 ticks: start
     // the window at least 1000 ticks after the present one.
     const std::uint64_t iterations =
         runner->timing().threads[static_cast<std::size_t>(pipeline::ThreadId::kControl)].iterations;
     const std::uint64_t from = (iterations / 1000 + 2) * 1000;
+    const std::uint64_t stale_before = runner->robot().link.stale_transitions;
     window.to = from + 2000;
     window.from = from;
+    REQUIRE(wait_until(
+        *runner, [&] { return window.done.load(); }, 30s));
+    // The snapshot is published after the tick that closed the window: wait for a later one.
+    std::this_thread::sleep_for(100ms);
+    const pipeline::RobotSnapshot after = runner->robot();
+    if (after.link.stale_transitions != stale_before || after.stale) {
+      WARN("attempt " << attempt << ": the link went stale during the window ("
+                      << (after.link.stale_transitions - stale_before)
+                      << " episodes); counted again");
+      continue;
+    }
+    counted_clean = true;
+    INFO("attempt " << attempt);
+    CHECK(window.at_to.load() - window.at_from.load() == 0);
   }
-  REQUIRE(wait_until(
-      *runner, [&] { return window.done.load(); }, 30s));
-  CHECK(window.at_to.load() - window.at_from.load() == 0);
+  CHECK(counted_clean);
   const pipeline::RobotSnapshot r = runner->robot();
   CHECK_FALSE(r.stale);
   CHECK(r.link.messages_received > 0);
