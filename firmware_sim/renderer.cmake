@@ -7,6 +7,7 @@ add_library(needlepick_firmware_renderer
   render_raycast.cc
   render_sensor.cc
   render_solids.cc
+  sim_camera.cc
   stereo_renderer.cc
   synthetic_stereo_source.cc)
 target_include_directories(needlepick_firmware_renderer PUBLIC ${CMAKE_SOURCE_DIR})

@@ -58,8 +58,8 @@ class SyntheticStereoSource final : public StereoSource {
   const RenderTruth& last_truth() const { return left_truth_; }
   const RenderTruth& last_right_truth() const { return right_truth_; }
   const CameraFaultStats& fault_stats() const { return fault_stats_; }
-  /// 1 / frame_rate.
-  Duration frame_period() const { return period_; }
+  /// 1 / frame_rate (the simulator is paced like a recorded source).
+  std::optional<Duration> frame_period() const override { return period_; }
   /// Frames the camera produced so far (delivered, dropped or refused).
   std::int64_t frames() const { return frame_; }
   const StereoRenderer& renderer() const { return renderer_; }

@@ -16,6 +16,7 @@
 #include "control/task_config.h"
 #include "firmware_sim/render_config.h"
 #include "firmware_sim/scene_config.h"
+#include "firmware_sim/sim_camera.h"
 #include "kinematics/psm_model.h"
 #include "pipeline/realtime_runner.h"
 #include "robot_io/robot_io_factory.h"
@@ -65,9 +66,9 @@ std::filesystem::path write_token_file(const std::string& token, std::uint16_t p
 
 }  // namespace
 
-std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
-                                                        const RunFiles& files,
-                                                        pipeline::PipelineConfig pc) {
+std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(
+    const SystemConfig& cfg, const RunFiles& files, pipeline::PipelineConfig pc,
+    std::unique_ptr<StereoSource> given_camera) {
   PsmModel model(load_psm_kinematics(cfg.kinematics_file));
   // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
   // start-up naming the file and field (ConfigError).
@@ -80,35 +81,104 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
   control::TaskConfig task = control::load_task_config(files.task);
 
   std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
-  // The camera: the simulated endoscope renders the simulated scene. With the sim backend the
-  // instrument in view follows the arm's true joints; with a real arm it follows the measured
-  // ones (hardware in the loop with a simulated camera).
-  pipeline::SimWorld world;
-  const firmware_sim::SyntheticSourceConfig camera =
-      firmware_sim::load_synthetic_source_config(files.camera);
-  // The endoscope delivers the calibrated image size (calibration/image_size_px); a camera file
-  // asking for another one is a mismatch, never silently overridden.
-  if ((camera.width_px != 0 || camera.height_px != 0) &&
-      (camera.width_px != cfg.image_width_px || camera.height_px != cfg.image_height_px)) {
-    throw ConfigError(files.camera.string(), "/resolution_px",
-                      std::to_string(camera.width_px) + "x" + std::to_string(camera.height_px) +
-                          " does not match the calibration's image size " +
-                          std::to_string(cfg.image_width_px) + "x" +
-                          std::to_string(cfg.image_height_px) + " (" + cfg.source.string() +
-                          ": field '/calibration/image_size_px')");
+  const cv::Size image_size(cfg.image_width_px, cfg.image_height_px);
+  std::unique_ptr<StereoSource> source = std::move(given_camera);
+  const CameraConfig& cam = cfg.camera;
+  // The simulated camera films the sim robot's world; any other camera films the real one.
+  bool films_the_sim_world = false;
+  std::string camera_label = "camera.source \"" + cam.source + "\"";
+  if (source) {
+    camera_label = "a camera given by the caller";  // tests, embedding: a real camera
+  } else if (cam.source == "sim") {
+    films_the_sim_world = true;
+    // The simulated endoscope films the simulated scene. With the sim backend the instrument in
+    // view follows the arm's true joints; with a real arm the measured ones (hardware in the
+    // loop with a simulated camera).
+    const std::filesystem::path camera_file = !files.camera.empty() ? files.camera
+                                              : !cam.sim_renderer.empty()
+                                                  ? cam.sim_renderer
+                                                  : firmware_sim::default_renderer_config_path();
+    const std::filesystem::path scene_file = !files.scene.empty() ? files.scene
+                                             : !cam.sim_scene.empty()
+                                                 ? cam.sim_scene
+                                                 : firmware_sim::default_scene_config_path();
+    const firmware_sim::SyntheticSourceConfig camera =
+        firmware_sim::load_synthetic_source_config(camera_file);
+    // The endoscope delivers the calibrated image size (calibration/image_size_px); a camera
+    // file asking for another one is a mismatch, never silently overridden.
+    if ((camera.width_px != 0 || camera.height_px != 0) &&
+        (camera.width_px != cfg.image_width_px || camera.height_px != cfg.image_height_px)) {
+      throw ConfigError(camera_file.string(), "/resolution_px",
+                        std::to_string(camera.width_px) + "x" + std::to_string(camera.height_px) +
+                            " does not match the calibration's image size " +
+                            std::to_string(cfg.image_width_px) + "x" +
+                            std::to_string(cfg.image_height_px) + " (" + cfg.source.string() +
+                            ": field '/calibration/image_size_px')");
+    }
+    const StereoRig true_rig =
+        firmware_sim::rig_for_resolution(StereoRig::load(camera.camera_calibration), image_size);
+    auto sim_camera = std::make_unique<firmware_sim::SimCamera>(
+        firmware_sim::load_scene_config(scene_file), true_rig, camera, cfg.robot_io.sim.seed);
+    firmware_sim::SimCamera* world = sim_camera.get();
+    pc.planes_R = world->planes_R();
+    if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) {
+      const firmware_sim::SimulatedPsm* arm = &sim->arm();
+      pc.on_robot_state = [world, arm](const RobotState&) {
+        world->feed_instrument(
+            firmware_sim::instrument_state(arm->model(), arm->true_joints(), arm->true_jaw_rad()));
+      };
+    } else {
+      pc.on_robot_state = [world, nominal = model](const RobotState& state) {
+        if (!state.measured_js.valid || !state.measured_js.position.all_finite()) return;
+        world->feed_instrument(firmware_sim::instrument_state(nominal, state.measured_js.position,
+                                                              state.jaw_measured_js.position_rad));
+      };
+    }
+    pc.on_task_reset = [world] { world->request_reset(); };
+    source = std::move(sim_camera);
+  } else {
+    source = open_camera(cam, image_size);
   }
-  world.scene_config = firmware_sim::load_scene_config(files.scene);
-  world.seed = cfg.robot_io.sim.seed;
-  world.true_rig = StereoRig::load(camera.camera_calibration);
-  world.true_rig = firmware_sim::rig_for_resolution(
-      *world.true_rig, cv::Size(cfg.image_width_px, cfg.image_height_px));
-  world.renderer = camera.renderer;
-  world.frame_rate_hz = camera.frame_rate_hz;
-  if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) world.arm = &sim->arm();
+  if (!films_the_sim_world && cfg.robot_io.backend == "sim" && !cam.with_sim_robot) {
+    pc.start_grasp_refusal =
+        "camera and robot are not the same world: a real camera (" + camera_label +
+        ") with the sim robot; set camera.with_sim_robot to true for a dry run";
+  }
+  pc.resync.tolerance_s = cam.max_skew_s;
   pc.auto_enable = true;
-  return std::make_unique<pipeline::RealtimeRunner>(
-      pc, std::move(robot), std::move(model), std::move(rig), std::move(vision), std::move(task),
-      X_RE, X_RW, nullptr, std::move(world));
+  return std::make_unique<pipeline::RealtimeRunner>(pc, std::move(robot), std::move(model),
+                                                    std::move(rig), std::move(vision),
+                                                    std::move(task), X_RE, X_RW, std::move(source));
+}
+
+std::unique_ptr<StereoSource> open_camera(const CameraConfig& cam, cv::Size image_size) {
+  StereoSourceConfig sc;
+  if (cam.source == "images") {
+    sc.kind = "image_sequence";
+    sc.image_sequence.left_glob = cam.left;
+    sc.image_sequence.right_glob = cam.right;
+    sc.image_sequence.frame_rate_hz = cam.frame_rate_hz;
+    sc.image_sequence.width_px = image_size.width;
+    sc.image_sequence.height_px = image_size.height;
+  } else {
+    sc.kind = "video";
+    VideoSourceOptions& v = sc.video;
+    v.layout = cam.layout;
+    v.left = cam.left;
+    v.right = cam.right;
+    v.max_skew_s = cam.max_skew_s;
+    v.frame_rate_hz = cam.frame_rate_hz;
+    v.width_px = image_size.width;
+    v.height_px = image_size.height;
+    v.api = cam.source == "device" ? "v4l2" : cam.source == "gstreamer" ? "gstreamer" : "any";
+  }
+  try {
+    return make_stereo_source(sc);
+  } catch (const std::exception& e) {
+    // Never a black image: a camera that cannot be opened, or whose images are not the
+    // calibrated size, stops start-up naming the eye and the reason.
+    throw CliError("camera", std::string(e.what()), 1);
+  }
 }
 
 namespace {
@@ -175,11 +245,17 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   if (token.size() < 8) throw usage_error("--token must have at least 8 characters");
   server_config.token = token;
   server_config.web_root = std::filesystem::path(NEEDLEPICK_WEB_DIR);
+  server_config.camera_source = cfg.camera.source;
   server::Server server(server_config, runner);
   if (Status s = server.listen(); !s)
     throw CliError(std::string(status_slug(s.code())), s.message(), 1);
 
-  std::vector<std::string> warnings = runner.start();
+  std::vector<std::string> warnings;
+  try {
+    warnings = runner.start();
+  } catch (const std::runtime_error& e) {
+    throw CliError("robot", e.what(), 1);
+  }
   // Bring-up: the control thread enables and homes the arm; wait for it before serving. A
   // dVRK without a system streamer is powered and homed by the operator in the dVRK console.
   const auto started = std::chrono::steady_clock::now();

@@ -22,16 +22,24 @@ std::vector<Subcommand> run_commands();
 struct RunFiles {
   std::filesystem::path task = control::default_task_config_path();
   std::filesystem::path vision = default_vision_config_path();
-  /// The simulated scene the endoscope films, and the endoscope (renderer) itself.
-  std::filesystem::path scene = firmware_sim::default_scene_config_path();
-  std::filesystem::path camera = firmware_sim::default_renderer_config_path();
+  /// The simulated scene the `sim` camera films, and that camera (renderer) itself; empty: the
+  /// system config's camera/sim files, else the shipped ones.
+  std::filesystem::path scene;
+  std::filesystem::path camera;
 };
 
 /// Builds the pipeline `needlepick run` runs from a system configuration: robot backend,
-/// calibration (checked), vision and task configs, and the simulated endoscope. Starts nothing.
-/// Throws ConfigError naming the file and field.
+/// calibration (checked), vision and task configs, and the configured camera — or `camera`
+/// when given (treated as a real one). Starts nothing. Throws ConfigError naming the file and
+/// field, CliError "camera" for a camera that cannot be opened.
+/// Opens a real camera ("video", "images", "device", "gstreamer") delivering `image_size`.
+/// Throws CliError "camera" naming the eye and the reason when it cannot be opened or its
+/// images are another size.
+std::unique_ptr<StereoSource> open_camera(const CameraConfig& camera, cv::Size image_size);
+
 std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
                                                         const RunFiles& files,
-                                                        pipeline::PipelineConfig config);
+                                                        pipeline::PipelineConfig config,
+                                                        std::unique_ptr<StereoSource> camera = {});
 
 }  // namespace needlepick::app

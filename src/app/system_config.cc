@@ -12,6 +12,57 @@ std::filesystem::path default_system_config_path() {
   return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "system.sim.json";
 }
 
+CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::path& dir) {
+  CameraConfig c;
+  c.source = section.choice("source", {"sim", "video", "images", "device", "gstreamer"}, "sim");
+  const bool real = c.source != "sim";
+  c.layout = section.choice("layout", {"two_streams", "side_by_side"}, c.layout);
+  if (c.layout == "side_by_side" && c.source != "video" && c.source != "device") {
+    section.fail("layout", "side_by_side is for the video and device sources only");
+  }
+  const bool one_stream = c.layout == "side_by_side";
+  for (const char* key : {"left", "right"}) {
+    const bool needed = real && !(one_stream && std::string_view(key) == "right");
+    if (!needed) {
+      if (section.has(key)) {
+        section.fail(key, c.source == "sim" ? "the sim camera takes no files"
+                                            : "a side_by_side stream has no separate right eye");
+      }
+      continue;
+    }
+    std::string value = section.string(key);
+    if (value.empty()) section.fail(key, "must not be empty");
+    // Files and globs relative to the system file; devices and pipelines as written.
+    if ((c.source == "video" || c.source == "images") &&
+        std::filesystem::path(value).is_relative()) {
+      value = (dir / value).string();
+    }
+    (std::string_view(key) == "left" ? c.left : c.right) = value;
+  }
+  c.frame_rate_hz = section.number("frame_rate_hz", 0.0, 0.0, 1000.0);
+  if (c.source == "images" && c.frame_rate_hz == 0.0) c.frame_rate_hz = 25.0;
+  c.max_skew_s = section.number("max_skew_s", c.max_skew_s, 0.0, 1.0);
+  c.with_sim_robot = section.boolean("with_sim_robot", false);
+  if (!real && section.has("with_sim_robot")) {
+    section.fail("with_sim_robot",
+                 "is for a real camera (source video, images, device or "
+                 "gstreamer) in front of the sim robot");
+  }
+  ConfigReader sim = section.optional_object("sim");
+  if (real && section.has("sim")) section.fail("sim", "is for source \"sim\" only");
+  if (sim.has("renderer")) c.sim_renderer = dir / sim.string("renderer");
+  if (sim.has("scene")) c.sim_scene = dir / sim.string("scene");
+  std::error_code ec;
+  for (const auto& [key, file] :
+       {std::pair{"renderer", c.sim_renderer}, std::pair{"scene", c.sim_scene}}) {
+    if (!file.empty() && !std::filesystem::exists(file, ec)) {
+      sim.fail(key, "file " + file.string() + " does not exist");
+    }
+  }
+  sim.finish();
+  return c;
+}
+
 SystemConfig load_system_config(const std::filesystem::path& path) {
   return parse_system_config(load_json_file(path), path);
 }
@@ -53,6 +104,9 @@ SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesyste
   cfg.image_width_px = static_cast<int>(size[0]);
   cfg.image_height_px = static_cast<int>(size[1]);
   calibration.finish();
+  ConfigReader camera = root.optional_object("camera");
+  cfg.camera = parse_camera_config(camera, dir);
+  camera.finish();
   ConfigReader server = root.optional_object("server");
   cfg.listen = server.string("listen", "127.0.0.1:8080");
   server.finish();

@@ -11,6 +11,36 @@
 
 namespace needlepick::app {
 
+/// Where the stereo images come from ("camera"). Every real source stamps pairs on arrival,
+/// and the frame check and the stereo re-pairing run on it as on the simulated one.
+struct CameraConfig {
+  /// "sim" (the simulated endoscope films the simulated scene), "video" (two files, or one
+  /// side-by-side file), "images" (two globs, each eye's files sorted by name and paired by
+  /// position), "device" (two V4L2 devices, or one side-by-side), "gstreamer" (one pipeline per
+  /// eye ending in appsink). Default "sim".
+  std::string source = "sim";
+  /// Per eye: files (video; relative paths resolve against the system file), globs (images),
+  /// device paths such as /dev/video0 (device) or pipelines (gstreamer). With
+  /// layout "side_by_side" only `left`, which holds both eyes.
+  std::string left;
+  std::string right;
+  /// "two_streams" or "side_by_side" (video, device). Default "two_streams".
+  std::string layout = "two_streams";
+  /// images: the rate the files are delivered at and their stamps; device: the rate requested
+  /// and checked; video: overrides the file's own rate when > 0. Unit: Hz. Default 0 (images:
+  /// 25; device: the driver's).
+  double frame_rate_hz = 0.0;
+  /// Largest difference between the eyes' stamps paired together (source and re-pairing).
+  /// Unit: s. Default 0.02 (half a frame at 25 fps).
+  double max_skew_s = 0.02;
+  /// A real camera with the `sim` robot is a dry run: start_grasp is refused for safety unless
+  /// this says the combination is intended. Default false.
+  bool with_sim_robot = false;
+  /// sim: the renderer (the simulated endoscope) and the scene files; empty: the shipped ones.
+  std::filesystem::path sim_renderer;
+  std::filesystem::path sim_scene;
+};
+
 struct SystemConfig {
   std::filesystem::path source;  // the file this was read from
   /// PSM kinematics file. Default: robot/psm_lnd400006.json beside the system file.
@@ -26,6 +56,8 @@ struct SystemConfig {
   /// Default 640x480.
   int image_width_px = 640;
   int image_height_px = 480;
+  /// The stereo endoscope ("camera"). Default: the simulated one.
+  CameraConfig camera;
   /// Address the API serves on. Default 127.0.0.1:8080.
   std::string listen = "127.0.0.1:8080";
   /// Real-time settings of the 1 kHz control thread ("pipeline"): SCHED_FIFO priority (0 keeps
@@ -37,6 +69,9 @@ struct SystemConfig {
 };
 
 SystemConfig load_system_config(const std::filesystem::path& path);
+/// The "camera" section; relative files resolve against `dir`. Throws ConfigError naming the
+/// field.
+CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::path& dir);
 /// Same, from the parsed document of the file at `path` (relative paths resolve against its
 /// directory, and the files named must exist). Throws ConfigError.
 SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesystem::path& path);

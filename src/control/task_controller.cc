@@ -161,6 +161,17 @@ Status TaskController::abort(Timestamp now, std::string_view why) {
   return Status::ok();
 }
 
+Status TaskController::fault(Timestamp now, std::string_view why, std::string detail) {
+  const TaskState s = telemetry_.state;
+  if (s == TaskState::kIdle || s == TaskState::kDone || s == TaskState::kAborted ||
+      s == TaskState::kFault) {
+    return Status(StatusCode::kFailedPrecondition,
+                  "fault refused in state " + std::string(task_state_name(s)));
+  }
+  transition(now, TaskState::kFault, std::string(why), std::move(detail));
+  return Status::ok();
+}
+
 Status TaskController::reset(Timestamp now) {
   const TaskState s = telemetry_.state;
   if (s != TaskState::kAborted && s != TaskState::kDone && s != TaskState::kFault &&

@@ -122,6 +122,9 @@ class TaskController {
   /// or FAULT → IDLE. Errors (kUnsafe) name the state that refused.
   Status start(Timestamp now);
   Status abort(Timestamp now, std::string_view why = "abort");
+  /// The robot link failed under the task (a command that may not have reached the arm): FAULT
+  /// with `why` and `detail`; the task then holds until `reset`. Refused when idle or finished.
+  Status fault(Timestamp now, std::string_view why, std::string detail = "");
   Status reset(Timestamp now);
 
   /// One camera-rate step. Returns the joint target for the joint stage, or nothing (hold).

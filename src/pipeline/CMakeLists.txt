@@ -5,5 +5,5 @@ add_library(needlepick_pipeline
   rt_thread.cc)
 find_package(Threads REQUIRED)
 target_link_libraries(needlepick_pipeline PUBLIC needlepick_control needlepick_robot_io
-  needlepick_firmware_renderer Threads::Threads)
+  needlepick_vision Threads::Threads)
 needlepick_target(needlepick_pipeline)

@@ -6,7 +6,6 @@
 #include <stdexcept>
 
 #include "control/arm_bringup.h"
-#include "firmware_sim/workspace.h"
 
 #include <opencv2/core/utility.hpp>
 
@@ -62,7 +61,7 @@ RobotState RobotSnapshot::to_state() const {
 RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> robot,
                                PsmModel model, StereoRig calibrated_rig, VisionConfig vision,
                                control::TaskConfig task, Pose X_RE, Pose X_RW,
-                               std::unique_ptr<StereoSource> source, std::optional<SimWorld> sim)
+                               std::unique_ptr<StereoSource> source)
     : config_(config),
       robot_(std::move(robot)),
       model_(std::move(model)),
@@ -73,7 +72,8 @@ RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> r
       X_RE_(X_RE),
       X_RW_(X_RW),
       source_(std::move(source)),
-      sim_(std::move(sim)),
+      resync_(config_.resync),
+      frame_check_(vision_.frame_check),
       tracker_triangulator_(rig_, vision_.triangulator),
       tracker_(rig_, needle_model_, tracker_triangulator_, vision_.detector, vision_.tracker),
       triangulator_(rig_, vision_.triangulator),
@@ -86,23 +86,19 @@ RealtimeRunner::RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> r
   // The stages run on their own threads; OpenCV's internal pool (TBB) would compete with them
   // for the same cores and hide its synchronisation from ThreadSanitizer. Sequential OpenCV.
   cv::setNumThreads(0);
-  if (!source_ && !sim_) throw std::invalid_argument("pipeline: no camera source and no sim world");
+  if (!source_) throw std::invalid_argument("pipeline: no camera source");
   if (!(config_.control_rate_hz >= 10.0 && config_.control_rate_hz <= 5000.0)) {
     throw std::invalid_argument("pipeline: control_rate_hz must be in [10, 5000]");
   }
-  backend_ = std::string(robot_->backend());
-  if (sim_) {
-    if (!sim_->true_rig) throw std::invalid_argument("pipeline: sim world without a camera");
-    scene_ = std::make_unique<firmware_sim::Scene>(sim_->scene_config, sim_->seed);
-    renderer_ = std::make_unique<firmware_sim::StereoRenderer>(sim_->scene_config, *sim_->true_rig,
-                                                               sim_->renderer, sim_->seed);
-    for (const firmware_sim::WorkspacePlane& p : scene_->planes_R()) {
-      const Vector3 u = p.X_AB.linear().col(0) * p.width_m;
-      const Vector3 v = p.X_AB.linear().col(1) * p.height_m;
-      const Vector3 o = p.X_AB.translation();
-      planes_R_.push_back({o, o + u, o + u + v, o + v});
-    }
+  // A source that knows its size before the first frame must deliver the calibrated one (the
+  // others are checked frame by frame on the tracking thread).
+  if (const cv::Size size = source_->image_size(); size.area() > 0 && size != rig_.image_size()) {
+    throw std::invalid_argument(
+        "pipeline: the camera delivers " + std::to_string(size.width) + "x" +
+        std::to_string(size.height) + " images, the calibration is for " +
+        std::to_string(rig_.image_size().width) + "x" + std::to_string(rig_.image_size().height));
   }
+  backend_ = std::string(robot_->backend());
   for (auto& t : timing_) t = std::make_unique<LatestValue<TimingStats>>();
 }
 
@@ -118,8 +114,17 @@ std::vector<std::string> RealtimeRunner::start() {
       const std::string w = lock_memory();
       if (!w.empty()) warnings_.push_back(w);
     }
-    if (Status s = robot_->configure(); !s) warnings_.push_back("robot configure: " + s.message());
-    if (Status s = robot_->activate(); !s) warnings_.push_back("robot activate: " + s.message());
+  }
+  // A backend that cannot configure or activate (a port taken, a config the arm refuses) stops
+  // start-up: no thread starts on a robot that is not there.
+  if (Status s = robot_->configure(); !s) {
+    running_ = false;
+    throw std::runtime_error("robot configure: " + s.message());
+  }
+  if (Status s = robot_->activate(); !s) {
+    (void)robot_->deactivate();  // best effort: it was configured
+    running_ = false;
+    throw std::runtime_error("robot activate: " + s.message());
   }
   threads_.emplace_back([this] { control_loop(); });
   threads_.emplace_back([this] { task_loop(); });
@@ -195,10 +200,13 @@ void RealtimeRunner::control_loop() {
     timing.begin(now, std::max(0.0, to_seconds(now - deadline)));
     if (now - deadline > 10 * period) deadline = now;  // do not try to catch up after a stall
 
-    (void)robot_->read(now);
+    // A failed read leaves the state stale or unusable: the joint stage then commands nothing
+    // and the task holds (it sees robot.stale / the link problem).
+    if (!robot_->read(now).is_ok()) ++snap.read_errors;
     const RobotState& state = robot_->state();
+    if (config_.on_robot_state) config_.on_robot_state(state);
     while (const std::optional<StateCommand> c = state_commands_.try_pop()) {
-      (void)robot_->state_command(*c);
+      if (!robot_->state_command(*c).is_ok()) ++snap.command_errors;
       if (*c == StateCommand::kEnable && config_.auto_enable) {
         bringup.start_after_enable(now);
       } else if (*c != StateCommand::kHome) {
@@ -209,7 +217,7 @@ void RealtimeRunner::control_loop() {
     // operator. Each command is repeated until the arm answers (a lossy link can drop it).
     if (tick == 0 && config_.auto_enable) bringup.start(now);
     if (const std::optional<StateCommand> c = bringup.step(now, state)) {
-      (void)robot_->state_command(*c);
+      if (!robot_->state_command(*c).is_ok()) ++snap.command_errors;  // repeated by bring-up
       bringup_retries_.store(bringup.retries(), std::memory_order_relaxed);
     }
     if (bringup.found_fault()) bringup_found_fault_.store(true, std::memory_order_relaxed);
@@ -221,7 +229,9 @@ void RealtimeRunner::control_loop() {
       joints_.set_target(target);
     }
     const control::JointControlTick jt = joints_.step(now, state, *robot_);
-    (void)robot_->write(now);
+    // A failed write (the backend refused or could not queue what the joint stage sent) is
+    // counted; the task thread turns it into FAULT, and FAULT holds.
+    if (!robot_->write(now).is_ok()) ++snap.write_errors;
 
     snap.state = state.operating_state.state;
     snap.is_homed = state.operating_state.is_homed;
@@ -246,14 +256,6 @@ void RealtimeRunner::control_loop() {
     snap.link = robot_->counters();
     robot_for_task_.write(snap);
     if (tick % 10 == 0) robot_for_server_.write(snap);
-    if (sim_ && sim_->arm != nullptr) {
-      instrument_.write(firmware_sim::instrument_state(sim_->arm->model(), sim_->arm->true_joints(),
-                                                       sim_->arm->true_jaw_rad()));
-    } else if (sim_ && state.measured_js.position.all_finite()) {
-      // A real arm in front of the simulated camera: the instrument follows the measured joints.
-      instrument_.write(firmware_sim::instrument_state(model_, state.measured_js.position,
-                                                       state.jaw_measured_js.position_rad));
-    }
     timing.end(monotonic_now());
     if (config_.on_control_tick) config_.on_control_tick(tick);
     if (tick % 100 == 0) {
@@ -268,74 +270,105 @@ void RealtimeRunner::control_loop() {
 }
 
 void RealtimeRunner::capture_loop() {
-  const double rate = sim_ ? sim_->frame_rate_hz : 25.0;
-  const Duration period = from_seconds(1.0 / rate);
-  ThreadTiming timing(to_seconds(period));
+  // Recorded sources (and the simulator) are paced at their frame rate; a live one blocks in
+  // next() until the driver has a frame.
+  const std::optional<Duration> period = source_->frame_period();
+  ThreadTiming timing(period ? to_seconds(*period) : 0.0);
   Timestamp deadline = monotonic_now();
-  std::uint64_t seq = 0;
-  std::int64_t index = 0;
-  firmware_sim::InstrumentState instrument;
-  firmware_sim::RenderTruth truth;
-  Timestamp scene_epoch = monotonic_now();
+  CameraSnapshot camera;
   while (!stop_.load(std::memory_order_relaxed)) {
-    deadline += period;
-    sleep_until(deadline);
-    const Timestamp now = monotonic_now();
-    timing.begin(now, std::max(0.0, to_seconds(now - deadline)));
-    if (now - deadline > 5 * period) deadline = now;
-    FrameSnapshot f;
-    if (sim_) {
-      if (reset_scene_.exchange(false)) {
-        scene_ =
-            std::make_unique<firmware_sim::Scene>(sim_->scene_config, sim_->seed + ++scene_resets_);
-        scene_->set_instrument(instrument);
-        scene_epoch = now;
-      }
-      if (instrument_.read_if_new(instrument)) scene_->set_instrument(instrument);
-      // The scene's own clock starts at its creation (its scripts are written from t = 0).
-      scene_->step(now - scene_epoch);
-      renderer_->render(firmware_sim::render_state(*scene_), index++, f.left, f.right, truth);
-      // Stamped when the frame is delivered (after rendering), as a real camera's frame enters
-      // the pipeline when the driver hands it over (StereoFrame::capture_stamp).
-      f.capture_stamp = monotonic_now();
-      f.seq = seq++;
-    } else {
-      Result<StereoFrame> r = source_->next(now);
-      if (!r) {
-        timing.end(monotonic_now());
-        if (source_->exhausted()) break;
-        continue;
-      }
-      f.left = r->left;
-      f.right = r->right;
-      f.capture_stamp = r->capture_stamp;
-      f.seq = seq++;
+    if (period) {
+      deadline += *period;
+      sleep_until(deadline);
     }
-    frame_for_server_.write(f);
+    const Timestamp now = monotonic_now();
+    timing.begin(now, period ? std::max(0.0, to_seconds(now - deadline)) : 0.0);
+    if (period && now - deadline > 5 * *period) deadline = now;
+    Result<StereoFrame> r = source_->next(now);
+    const StereoSourceStats& stats = source_->stats();
+    camera.pairs = stats.pairs_delivered;
+    camera.unpaired = stats.unpaired;
+    camera.out_of_sync = stats.out_of_sync;
+    camera.bad_frames = stats.bad_frames;
+    camera.exhausted = source_->exhausted();
+    if (!r) {
+      ++camera.source_errors;
+      copy_text(camera.last_source_error, r.status().message());
+      camera_for_server_.write(camera);
+      timing.end(monotonic_now());
+      if (camera.exhausted) break;
+      continue;
+    }
+    StereoFrame f = std::move(r).value();
+    // Stamped on arrival, on the pipeline's clock: latency counts from when the pair was
+    // handed over (after rendering, for the simulator).
+    f.capture_stamp = monotonic_now();
+    camera.last_skew_s = to_seconds(f.left_source_stamp - f.right_source_stamp);
+    camera_for_server_.write(camera);
+    FrameSnapshot shown;
+    shown.seq = f.seq;
+    shown.capture_stamp = f.capture_stamp;
+    shown.left = f.left;
+    shown.right = f.right;
+    frame_for_server_.write(shown);
     frames_.try_push(std::move(f));
     signal(frames_signal_);
     timing.end(monotonic_now());
     publish_timing(ThreadId::kCapture, timing.stats());
   }
+  publish_timing(ThreadId::kCapture, timing.stats());
 }
 
 void RealtimeRunner::tracking_loop() {
   ThreadTiming timing(0.0);
+  FrameChecksSnapshot checks;
+  const auto refuse = [&](std::uint64_t& counter, const std::string& why) {
+    ++counter;
+    copy_text(checks.last_refusal, why);
+    checks.repaired = resync_.repaired();
+    checks_for_server_.write(checks);
+  };
   while (!stop_.load(std::memory_order_relaxed)) {
     const std::uint32_t seen = frames_signal_.load(std::memory_order_acquire);
     if (stop_.load()) break;  // stop() sets stop_ before it signals: never a lost wake-up
-    std::optional<FrameSnapshot> f = frames_.try_pop();
+    std::optional<StereoFrame> f = frames_.try_pop();
     if (!f) {
       frames_signal_.wait(seen);  // futex wait: wakes at the next push (or stop)
       continue;
     }
     timing.begin(monotonic_now());
-    TrackedFrame t;
-    t.frame = std::move(*f);
-    if (t.frame.left.type() == CV_8UC3 && t.frame.right.type() == CV_8UC3 &&
-        t.frame.left.size() == rig_.image_size() && t.frame.right.size() == rig_.image_size()) {
-      tracker_.step(t.frame.left, t.frame.right, t.frame.capture_stamp, t.observation);
+    // The same checks as the lock-step trial's Perception::step: the eyes re-paired by their
+    // stamps, then a frozen camera and skewed eyes refused before the tracker sees the pair.
+    // A refused pair produces no output, so the needle estimate ages until the task holds.
+    if (f->left.type() != CV_8UC3 || f->right.type() != CV_8UC3 ||
+        f->left.size() != rig_.image_size() || f->right.size() != rig_.image_size()) {
+      refuse(checks.refused_format, "frame is not 8-bit BGR of the calibrated size " +
+                                        std::to_string(rig_.image_size().width) + "x" +
+                                        std::to_string(rig_.image_size().height));
+      timing.end(monotonic_now());
+      continue;
     }
+    std::optional<StereoFrame> paired = resync_.push(*f);
+    if (!paired) {
+      refuse(checks.refused_unpaired, "no left/right pair with matching stamps");
+      timing.end(monotonic_now());
+      continue;
+    }
+    if (Status s = frame_check_.check(*paired); !s) {
+      refuse(s.code() == StatusCode::kUnavailable ? checks.refused_frozen : checks.refused_skew,
+             s.message());
+      timing.end(monotonic_now());
+      continue;
+    }
+    ++checks.checked;
+    checks.repaired = resync_.repaired();
+    checks_for_server_.write(checks);
+    TrackedFrame t;
+    t.frame.seq = paired->seq;
+    t.frame.capture_stamp = paired->capture_stamp;
+    t.frame.left = paired->left;
+    t.frame.right = paired->right;
+    tracker_.step(t.frame.left, t.frame.right, t.frame.capture_stamp, t.observation);
     tracked_.try_push(std::move(t));
     signal(tracked_signal_);
     timing.end(monotonic_now());
@@ -382,6 +415,7 @@ void RealtimeRunner::task_loop() {
   std::size_t events_seen = 0;
   control::TaskState last_state = task_.state();
   RobotSnapshot robot_snap;
+  std::uint64_t write_errors_seen = 0;
   const Duration idle_step = from_seconds(config_.task_idle_step_s);
   while (!stop_.load(std::memory_order_relaxed)) {
     const Timestamp now = monotonic_now();
@@ -394,8 +428,10 @@ void RealtimeRunner::task_loop() {
       reply.id = c->id;
       switch (c->kind) {
         case CommandKind::kStartGrasp:
-          if (robot.stale || robot.operating_state.state != OperatingState::kEnabled ||
-              !robot.operating_state.is_homed) {
+          if (!config_.start_grasp_refusal.empty()) {
+            reply.status = Status(StatusCode::kUnsafe, config_.start_grasp_refusal);
+          } else if (robot.stale || robot.operating_state.state != OperatingState::kEnabled ||
+                     !robot.operating_state.is_homed) {
             reply.status = Status(StatusCode::kUnsafe,
                                   "start_grasp refused: the arm is not enabled and homed");
           } else {
@@ -407,7 +443,7 @@ void RealtimeRunner::task_loop() {
           break;
         case CommandKind::kReset:
           reply.status = task_.reset(now);
-          if (reply.status.is_ok() && sim_) reset_scene_ = true;
+          if (reply.status.is_ok() && config_.on_task_reset) config_.on_task_reset();
           break;
         case CommandKind::kHome:
         case CommandKind::kEnable:
@@ -440,6 +476,14 @@ void RealtimeRunner::task_loop() {
       }
       reply.state_after = std::string(control::task_state_name(task_.state()));
       replies_.try_push(std::move(reply));
+    }
+
+    // A write the backend failed while the task moves the arm: FAULT (the joint stage then
+    // holds). Reads that fail make the state stale, and the task holds on that by itself.
+    if (robot_snap.write_errors > write_errors_seen) {
+      write_errors_seen = robot_snap.write_errors;
+      (void)task_.fault(now, "robot_io_error",
+                        std::to_string(write_errors_seen) + " failed writes to the robot");
     }
 
     // Newest perception output (older ones are dropped: the newest wins).

@@ -1,7 +1,7 @@
 // The real-time pipeline (issue 7, DESIGN A2): one thread per stage, lock-free hand-offs.
 //
 //   capture (camera rate) ──SpscQueue<frame>──▶ tracking ──SpscQueue──▶ estimation
-//        ▲ instrument state (sim)                                       │ SpscQueue
+//   (frame check, re-pairing on the tracking thread)                    │ SpscQueue
 //        │ LatestValue                                                  ▼
 //   control (1 kHz, absolute deadlines) ◀──LatestValue<JointTarget>── task (PBVS, FSM)
 //        │ RobotIo read/write                                          ▲ commands (SpscQueue)
@@ -30,15 +30,14 @@
 #include "core/latest_value.h"
 #include "core/spsc_queue.h"
 #include "core/time.h"
-#include "firmware_sim/psm_arm.h"
-#include "firmware_sim/scene.h"
-#include "firmware_sim/stereo_renderer.h"
 #include "kinematics/psm_model.h"
 #include "pipeline/rt_thread.h"
 #include "pipeline/thread_timing.h"
 #include "robot_io/robot_io.h"
+#include "vision/frame_check.h"
 #include "vision/marker_tracker.h"
 #include "vision/needle_estimator.h"
+#include "vision/stereo_resync.h"
 #include "vision/stereo_source.h"
 #include "vision/tool_marker_observer.h"
 #include "vision/triangulator.h"
@@ -66,6 +65,10 @@ struct RobotSnapshot {
   /// RobotState::link_problem ("" when none): why the backend will not let the arm move.
   std::array<char, 512> link_problem{};
   bool link_problem_is_config = false;
+  /// Failed RobotIo calls of the control thread so far: read() (stale or unusable state: the
+  /// joint stage commands nothing and the task holds), write() (the arm is told to hold at the
+  /// next tick) and state commands (enable, home, …; bring-up repeats them).
+  std::uint64_t read_errors = 0, write_errors = 0, command_errors = 0;
   RobotState to_state() const;
 };
 
@@ -79,6 +82,30 @@ struct FrameSnapshot {
   std::uint64_t seq = 0;
   Timestamp capture_stamp{0};
   cv::Mat left, right;
+};
+
+/// The camera as the pipeline saw it: the source's own counters (capture thread) and what the
+/// frame check and the stereo re-pairing refused (tracking thread). Trivially copyable.
+struct CameraSnapshot {
+  /// Pairs the source delivered, and its refusals (see StereoSourceStats).
+  std::uint64_t pairs = 0;
+  std::uint64_t unpaired = 0, out_of_sync = 0, bad_frames = 0;
+  /// `next()` calls that gave no pair (dropped frames, decoding errors, refusals above).
+  std::uint64_t source_errors = 0;
+  /// The source can deliver nothing more (end of a file or of an image folder, device gone).
+  bool exhausted = false;
+  /// Left minus right source stamp of the last pair delivered. Unit: s.
+  double last_skew_s = 0.0;
+  std::array<char, 160> last_source_error{};
+};
+struct FrameChecksSnapshot {
+  /// Pairs that reached the tracker, and those refused before it: no pair with matching
+  /// stamps after re-pairing, a frozen camera, eyes out of sync, wrong size or type.
+  std::uint64_t checked = 0;
+  std::uint64_t refused_unpaired = 0, refused_frozen = 0, refused_skew = 0, refused_format = 0;
+  /// Pairs the re-pairing put back together after one eye lagged.
+  std::uint64_t repaired = 0;
+  std::array<char, 160> last_refusal{};
 };
 
 struct TaskSnapshot {
@@ -130,32 +157,35 @@ struct PipelineConfig {
   /// Called by the control thread at the end of every tick with the tick index (tests use it
   /// to count that thread's allocations). Must not block or allocate.
   std::function<void(std::uint64_t)> on_control_tick;
-};
-
-/// The simulated world when the robot backend is `sim`: the scene the camera renders and whose
-/// instrument follows the arm's true joints.
-struct SimWorld {
-  firmware_sim::SceneConfig scene_config;
-  std::uint64_t seed = 1;
-  std::optional<StereoRig> true_rig;
-  firmware_sim::RendererConfig renderer;
-  double frame_rate_hz = 25.0;
-  /// The arm (inside the sim backend) whose true joints drive the instrument.
-  const firmware_sim::SimulatedPsm* arm = nullptr;
+  /// Called by the control thread after each read of the robot with its state (the simulated
+  /// camera's instrument follows the arm through it). Must not block or allocate.
+  std::function<void(const RobotState&)> on_robot_state;
+  /// Called by the task thread after an accepted `reset` (the simulated camera starts a fresh
+  /// scene). Must not block.
+  std::function<void()> on_task_reset;
+  /// The workspace boards in R as quads, for the 3D view (empty: none known).
+  std::vector<std::array<Vector3, 4>> planes_R;
+  /// Non-empty: `start_grasp` is refused for safety with this reason (a real camera in front
+  /// of the simulated robot: the needle it sees is not in the arm's world).
+  std::string start_grasp_refusal;
+  /// The tracking thread's re-pairing of the eyes by their source stamps.
+  StereoResyncConfig resync;
 };
 
 class RealtimeRunner {
  public:
-  /// `source` may be null when `sim` is given (the synthetic camera renders the sim world).
-  /// Throws std::invalid_argument for inconsistent parts.
+  /// Throws std::invalid_argument for inconsistent parts (no robot, no camera, a camera whose
+  /// image size is not the calibration's).
   RealtimeRunner(PipelineConfig config, std::unique_ptr<RobotIo> robot, PsmModel model,
                  StereoRig calibrated_rig, VisionConfig vision, control::TaskConfig task, Pose X_RE,
-                 Pose X_RW, std::unique_ptr<StereoSource> source, std::optional<SimWorld> sim);
+                 Pose X_RW, std::unique_ptr<StereoSource> source);
   ~RealtimeRunner();
   RealtimeRunner(const RealtimeRunner&) = delete;
   RealtimeRunner& operator=(const RealtimeRunner&) = delete;
 
-  /// Starts the threads; returns warnings (real-time settings refused, …).
+  /// Configures and activates the robot backend, then starts the threads; returns warnings
+  /// (real-time settings refused, …). Throws std::runtime_error, starting nothing, when the
+  /// backend fails to configure or activate.
   std::vector<std::string> start();
   /// Holds the robot, stops and joins every thread. Idempotent.
   void stop();
@@ -171,6 +201,8 @@ class RealtimeRunner {
   const PerceptionSnapshot& perception() { return perception_for_server_.read(); }
   const TaskSnapshot& task() { return task_for_server_.read(); }
   const FrameSnapshot& frame() { return frame_for_server_.read(); }
+  const CameraSnapshot& camera() { return camera_for_server_.read(); }
+  const FrameChecksSnapshot& frame_checks() { return checks_for_server_.read(); }
   PipelineTiming timing();
 
   const PsmModel& model() const { return model_; }
@@ -187,8 +219,8 @@ class RealtimeRunner {
   /// The arm was in FAULT (or PAUSED) when the control thread first saw it, so it was left so
   /// (never enabled and homed behind the operator's back).
   bool bringup_found_fault() const { return bringup_found_fault_.load(std::memory_order_relaxed); }
-  /// The workspace boards in R when a sim world is present (for the 3D view).
-  const std::vector<std::array<Vector3, 4>>& planes_R() const { return planes_R_; }
+  /// The workspace boards in R when known (for the 3D view).
+  const std::vector<std::array<Vector3, 4>>& planes_R() const { return config_.planes_R; }
 
  private:
   struct TrackedFrame {
@@ -218,12 +250,10 @@ class RealtimeRunner {
   control::TaskConfig task_config_;
   Pose X_RE_, X_RW_;
   std::unique_ptr<StereoSource> source_;
-  std::optional<SimWorld> sim_;
-  std::unique_ptr<firmware_sim::Scene> scene_;
-  std::unique_ptr<firmware_sim::StereoRenderer> renderer_;
-  std::vector<std::array<Vector3, 4>> planes_R_;
 
   // Stages.
+  StereoResync resync_;
+  FrameCheck frame_check_;
   Triangulator tracker_triangulator_;
   MarkerTracker tracker_;
   Triangulator triangulator_;
@@ -240,7 +270,7 @@ class RealtimeRunner {
     s.notify_all();
   }
   std::atomic<std::uint32_t> frames_signal_{0}, tracked_signal_{0}, perceived_signal_{0};
-  SpscQueue<FrameSnapshot> frames_{2};
+  SpscQueue<StereoFrame> frames_{2};
   SpscQueue<TrackedFrame> tracked_{2};
   SpscQueue<PerceivedFrame> perceived_{2};
   SpscQueue<Command> commands_{64};
@@ -250,10 +280,11 @@ class RealtimeRunner {
   LatestValue<control::JointTarget> target_;
   LatestValue<RobotSnapshot> robot_for_task_;
   LatestValue<RobotSnapshot> robot_for_server_;
-  LatestValue<firmware_sim::InstrumentState> instrument_;
   LatestValue<PerceptionSnapshot> perception_for_server_;
   LatestValue<TaskSnapshot> task_for_server_;
   LatestValue<FrameSnapshot> frame_for_server_;
+  LatestValue<CameraSnapshot> camera_for_server_;
+  LatestValue<FrameChecksSnapshot> checks_for_server_;
   std::array<std::unique_ptr<LatestValue<TimingStats>>, kThreadCount> timing_;
   // Written by the control thread, read by timing() (atomics: a torn pair is harmless).
   std::atomic<double> g2s_median_s_{0.0}, g2s_p99_s_{0.0};
@@ -261,10 +292,6 @@ class RealtimeRunner {
   std::atomic<int> bringup_retries_{0};  // written by the control thread
   std::atomic<bool> bringup_found_fault_{false};
 
-  /// Set by the task thread on `reset` with a sim world: the capture thread starts a fresh
-  /// scene (the assistant holds a needle again), so that the next grasp has one to pick up.
-  std::atomic<bool> reset_scene_{false};
-  std::uint64_t scene_resets_ = 0;  // capture thread only
   std::atomic<bool> running_{false};
   std::atomic<bool> stop_{false};
   std::vector<std::thread> threads_;

@@ -121,6 +121,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     context.X_RE = runner.X_RE();
     context.X_RW = runner.X_RW();
     context.backend = std::string(runner.backend());
+    context.camera_source = config.camera_source;
   }
 
   ServerConfig config;
@@ -149,6 +150,8 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   pipeline::PerceptionSnapshot perception;
   pipeline::TaskSnapshot task;
   pipeline::FrameSnapshot frame;
+  pipeline::CameraSnapshot camera_stats;
+  pipeline::FrameChecksSnapshot frame_checks;
   std::uint64_t last_camera_seq = ~0ULL;
   Clock::time_point last_camera_build{};
   std::shared_ptr<const std::string> camera_text, camera_foxglove_image, camera_foxglove_ann;
@@ -157,7 +160,9 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   void on_tick();
   bool host_ok(const std::string& host) const;
   bool origin_ok(const std::string& origin, const std::string& host) const;
-  nlohmann::json status() { return status_json(context, robot, perception, task); }
+  nlohmann::json status() {
+    return status_json(context, robot, perception, task, camera_stats, frame_checks);
+  }
   /// Handles one JSON-RPC request; returns the response now, or nothing when it will come
   /// later (a command queued for the task thread). `session` may be null (HTTP).
   std::optional<nlohmann::json> handle_rpc(const std::shared_ptr<Session>& session,
@@ -769,6 +774,8 @@ void Server::Impl::on_tick() {
   robot = runner.robot();
   perception = runner.perception();
   task = runner.task();
+  camera_stats = runner.camera();
+  frame_checks = runner.frame_checks();
   frame = runner.frame();
 
   // Command replies.

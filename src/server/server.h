@@ -48,6 +48,8 @@ struct ServerConfig {
   int max_clients = 128;
   /// Extra accepted Origin values (exact, e.g. "https://app.foxglove.dev").
   std::vector<std::string> allowed_origins;
+  /// camera.source of the system config, reported in `status`.
+  std::string camera_source = "sim";
 };
 
 struct ServerStats {

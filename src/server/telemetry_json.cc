@@ -95,6 +95,8 @@ nlohmann::json robot_json(const TelemetryContext& c, const pipeline::RobotSnapsh
           {"frames_R_m", frames},
           {"stale", r.stale},
           {"link", link_json(r.link)},
+          {"io_errors",
+           {{"read", r.read_errors}, {"write", r.write_errors}, {"command", r.command_errors}}},
           {"link_problem", r.link_problem[0] == '\0'
                                ? nlohmann::json(nullptr)
                                : nlohmann::json(std::string(r.link_problem.data()))},
@@ -178,9 +180,33 @@ nlohmann::json timing_json(const pipeline::PipelineTiming& t) {
             {"count", t.glass_to_servo_count}}}};
 }
 
+nlohmann::json camera_status_json(const TelemetryContext& c, const pipeline::CameraSnapshot& camera,
+                                  const pipeline::FrameChecksSnapshot& checks) {
+  return {{"source", c.camera_source},
+          {"pairs", camera.pairs},
+          {"exhausted", camera.exhausted},
+          {"dropped",
+           {{"errors", camera.source_errors},
+            {"unpaired", camera.unpaired},
+            {"out_of_sync", camera.out_of_sync},
+            {"bad_frames", camera.bad_frames}}},
+          {"last_error", std::string(camera.last_source_error.data())},
+          {"skew_ms", camera.last_skew_s * 1e3},
+          {"checked", checks.checked},
+          {"refused",
+           {{"unpaired", checks.refused_unpaired},
+            {"frozen", checks.refused_frozen},
+            {"out_of_sync", checks.refused_skew},
+            {"format", checks.refused_format}}},
+          {"repaired", checks.repaired},
+          {"last_refusal", std::string(checks.last_refusal.data())}};
+}
+
 nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnapshot& robot,
                            const pipeline::PerceptionSnapshot& perception,
-                           const pipeline::TaskSnapshot& task) {
+                           const pipeline::TaskSnapshot& task,
+                           const pipeline::CameraSnapshot& camera,
+                           const pipeline::FrameChecksSnapshot& checks) {
   const nlohmann::json r = robot_json(c, robot);
   const nlohmann::json n = needle_json(c, perception);
   nlohmann::json position = n.contains("position_m") ? n["position_m"] : nlohmann::json(nullptr);
@@ -194,7 +220,8 @@ nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnaps
           {"robot_stale", robot.stale},
           {"robot_link", r["link"]},
           {"robot_link_problem", r["link_problem"]},
-          {"backend", c.backend}};
+          {"backend", c.backend},
+          {"camera", camera_status_json(c, camera, checks)}};
 }
 
 nlohmann::json scene_json(const TelemetryContext& c,

@@ -15,11 +15,18 @@ struct TelemetryContext {
   Pose X_RE = Pose::Identity();
   Pose X_RW = Pose::Identity();
   std::string backend;
+  /// camera.source of the system config ("sim", "video", …).
+  std::string camera_source = "sim";
 };
 
 nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnapshot& robot,
                            const pipeline::PerceptionSnapshot& perception,
-                           const pipeline::TaskSnapshot& task);
+                           const pipeline::TaskSnapshot& task,
+                           const pipeline::CameraSnapshot& camera = {},
+                           const pipeline::FrameChecksSnapshot& checks = {});
+/// The camera's counters and the frame checks' refusals (status "camera").
+nlohmann::json camera_status_json(const TelemetryContext& c, const pipeline::CameraSnapshot& camera,
+                                  const pipeline::FrameChecksSnapshot& checks);
 nlohmann::json robot_json(const TelemetryContext& c, const pipeline::RobotSnapshot& robot);
 nlohmann::json needle_json(const TelemetryContext& c, const pipeline::PerceptionSnapshot& p);
 nlohmann::json task_json(const pipeline::TaskSnapshot& t);

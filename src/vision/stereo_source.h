@@ -11,6 +11,7 @@
 #include <map>
 #include <memory>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 
 #include "core/status.h"
@@ -62,6 +63,10 @@ class StereoSource {
   /// Size of each eye's image.
   virtual cv::Size image_size() const = 0;
   virtual const StereoSourceStats& stats() const = 0;
+  /// How often to ask for a pair: recorded sources (files, image folders, the simulator) are
+  /// paced at their frame rate by the caller; live ones (devices, capture pipelines) return
+  /// nullopt because `next()` blocks until the driver has the next frame.
+  virtual std::optional<Duration> frame_period() const { return std::nullopt; }
 };
 
 /// Options of VideoStereoSource.
@@ -78,6 +83,13 @@ struct VideoSourceOptions {
   /// Expected per-eye image size; 0x0 accepts whatever the first frame has. Unit: px.
   int width_px = 0;
   int height_px = 0;
+  /// OpenCV capture backend: "any" (files; OpenCV picks), "v4l2" (Linux video devices such as
+  /// /dev/video0: the size and rate below are requested and then checked), "gstreamer" (one
+  /// pipeline per eye ending in appsink). Default "any".
+  std::string api = "any";
+  /// Frame rate requested from a device (v4l2), or used to pace a file whose container does
+  /// not say; 0 asks for nothing and uses the file's own rate. Unit: Hz. Default 0.
+  double frame_rate_hz = 0.0;
 };
 
 /// Options of ImageSequenceStereoSource.
@@ -88,6 +100,11 @@ struct ImageSequenceOptions {
   /// Defaults "left_%06d.png" and "right_%06d.png".
   std::string left_pattern = "left_%06d.png";
   std::string right_pattern = "right_%06d.png";
+  /// Alternatively, two shell globs (e.g. "rec/left/*.png"); when both are set they replace
+  /// `directory` and the patterns: the files of each eye are sorted by name and paired by
+  /// position, and a pair's index is its position.
+  std::string left_glob;
+  std::string right_glob;
   /// Frame rate used to turn indices into source stamps. Unit: Hz. Default 25.
   double frame_rate_hz = 25.0;
   /// Expected per-eye image size; 0x0 accepts whatever the first image has. Unit: px.

@@ -15,14 +15,61 @@ bool is_device_index(const std::string& s) {
          std::all_of(s.begin(), s.end(), [](unsigned char c) { return std::isdigit(c) != 0; });
 }
 
-void open_capture(cv::VideoCapture& capture, const std::string& uri, const char* what) {
+bool looks_like_path(const std::string& uri) {
+  return !is_device_index(uri) && uri.find("://") == std::string::npos &&
+         uri.find('!') == std::string::npos && uri.find('%') == std::string::npos;
+}
+
+/// Opens a V4L2 device, requests the size and rate, and checks what the driver agreed to.
+void open_device(cv::VideoCapture& capture, const std::string& device, const char* what,
+                 const VideoSourceOptions& o) {
+  const bool ok = is_device_index(device) ? capture.open(std::stoi(device), cv::CAP_V4L2)
+                                          : capture.open(device, cv::CAP_V4L2);
+  if (!ok || !capture.isOpened()) {
+    throw std::runtime_error(std::string("camera: cannot open ") + what + " device '" + device +
+                             "' with V4L2");
+  }
+  if (o.width_px > 0 && o.height_px > 0) {
+    capture.set(cv::CAP_PROP_FRAME_WIDTH, o.width_px);
+    capture.set(cv::CAP_PROP_FRAME_HEIGHT, o.height_px);
+  }
+  if (o.frame_rate_hz > 0.0) capture.set(cv::CAP_PROP_FPS, o.frame_rate_hz);
+  const int width = static_cast<int>(capture.get(cv::CAP_PROP_FRAME_WIDTH));
+  const int height = static_cast<int>(capture.get(cv::CAP_PROP_FRAME_HEIGHT));
+  const int want_width = o.layout == "side_by_side" ? 2 * o.width_px : o.width_px;
+  if (o.width_px > 0 && (width != want_width || height != o.height_px)) {
+    throw std::runtime_error(std::string("camera: ") + what + " device '" + device + "' delivers " +
+                             std::to_string(width) + "x" + std::to_string(height) +
+                             ", not the requested " + std::to_string(want_width) + "x" +
+                             std::to_string(o.height_px));
+  }
+  const double fps = capture.get(cv::CAP_PROP_FPS);
+  if (o.frame_rate_hz > 0.0 && std::isfinite(fps) && fps > 0.0 &&
+      std::abs(fps - o.frame_rate_hz) > 0.01 * o.frame_rate_hz) {
+    throw std::runtime_error(std::string("camera: ") + what + " device '" + device + "' runs at " +
+                             std::to_string(fps) + " Hz, not the requested " +
+                             std::to_string(o.frame_rate_hz) + " Hz");
+  }
+}
+
+void open_capture(cv::VideoCapture& capture, const std::string& uri, const char* what,
+                  const VideoSourceOptions& options) {
   if (uri.empty()) throw std::runtime_error(std::string("video source: '") + what + "' is empty");
+  if (options.api == "v4l2") {
+    open_device(capture, uri, what, options);
+    return;
+  }
+  if (options.api == "gstreamer") {
+    if (!capture.open(uri, cv::CAP_GSTREAMER) || !capture.isOpened()) {
+      throw std::runtime_error(std::string("camera: cannot open the ") + what +
+                               " GStreamer pipeline '" + uri +
+                               "' (it must end in appsink; OpenCV needs its GStreamer backend)");
+    }
+    return;
+  }
   // A plain file path that does not exist is reported as such; handing it to VideoCapture would
   // make OpenCV probe every backend (cameras, USB, GStreamer) before failing with less to say.
-  const bool looks_like_path = !is_device_index(uri) && uri.find("://") == std::string::npos &&
-                               uri.find('!') == std::string::npos &&
-                               uri.find('%') == std::string::npos;
-  if (looks_like_path && !std::filesystem::exists(uri)) {
+  if (looks_like_path(uri) && !std::filesystem::exists(uri)) {
     throw std::runtime_error(std::string("video source: ") + what + " file '" + uri +
                              "' does not exist");
   }
@@ -49,9 +96,41 @@ VideoStereoSource::VideoStereoSource(const VideoSourceOptions& options)
   if (!(options.max_skew_s >= 0.0)) {
     throw std::invalid_argument("video source: max_skew_s must be >= 0");
   }
+  if (options.api != "any" && options.api != "v4l2" && options.api != "gstreamer") {
+    throw std::invalid_argument("video source: api must be any, v4l2 or gstreamer");
+  }
+  if (!(options.frame_rate_hz >= 0.0)) {
+    throw std::invalid_argument("video source: frame_rate_hz must be >= 0");
+  }
   side_by_side_ = options.layout == "side_by_side";
-  open_capture(left_, options.left, side_by_side_ ? "side-by-side stream" : "left stream");
-  if (!side_by_side_) open_capture(right_, options.right, "right stream");
+  open_capture(left_, options.left, side_by_side_ ? "side-by-side stream" : "left stream", options);
+  if (!side_by_side_) open_capture(right_, options.right, "right stream", options);
+  // The size each stream says it has (files and devices know it once open; a GStreamer pipeline
+  // may say 0 until its first frame, checked frame by frame then).
+  const auto check_reported = [&](cv::VideoCapture& capture, const std::string& uri,
+                                  const char* eye) {
+    int width = static_cast<int>(capture.get(cv::CAP_PROP_FRAME_WIDTH));
+    const int height = static_cast<int>(capture.get(cv::CAP_PROP_FRAME_HEIGHT));
+    if (width <= 0 || height <= 0) return;
+    if (side_by_side_) width /= 2;
+    if (size_.area() == 0) size_ = cv::Size(width, height);
+    if (cv::Size(width, height) != size_) {
+      throw std::runtime_error(std::string("camera: ") + eye + " '" + uri + "' is " +
+                               std::to_string(width) + "x" + std::to_string(height) +
+                               (side_by_side_ ? " per eye" : "") + ", expected " +
+                               std::to_string(size_.width) + "x" + std::to_string(size_.height));
+    }
+  };
+  check_reported(left_, options.left, side_by_side_ ? "side-by-side stream" : "left stream");
+  if (!side_by_side_) check_reported(right_, options.right, "right stream");
+  if (options.api == "any" && looks_like_path(options.left)) {
+    // A recorded file: delivered at its own rate, as the camera recorded it.
+    const double fps = left_.get(cv::CAP_PROP_FPS);
+    const double rate = options.frame_rate_hz > 0.0       ? options.frame_rate_hz
+                        : std::isfinite(fps) && fps > 0.0 ? fps
+                                                          : 25.0;
+    period_ = from_seconds(1.0 / rate);
+  }
 }
 
 Result<StereoFrame> VideoStereoSource::next(Timestamp now) {

@@ -16,6 +16,8 @@ class VideoStereoSource final : public StereoSource {
   bool exhausted() const override { return exhausted_; }
   cv::Size image_size() const override { return size_; }
   const StereoSourceStats& stats() const override { return stats_; }
+  /// A file is paced at its container's rate (or frame_rate_hz); devices and pipelines block.
+  std::optional<Duration> frame_period() const override { return period_; }
 
  private:
   Result<StereoFrame> next_two_streams(Timestamp now);
@@ -30,6 +32,7 @@ class VideoStereoSource final : public StereoSource {
   cv::Mat left_raw_;
   cv::Mat right_raw_;
   cv::Size size_;
+  std::optional<Duration> period_;
   bool exhausted_ = false;
   std::int64_t left_count_ = 0;
   std::int64_t right_count_ = 0;

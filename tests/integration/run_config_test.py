@@ -76,10 +76,53 @@ def replace_text(rel: str, old: str, new: str) -> Mutator:
     return mutate
 
 
+def png(width: int, height: int, grey: int) -> bytes:
+    """A solid grey 8-bit RGB PNG (zlib and struct only: no imaging library on these machines)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+    raw = b"".join(b"\x00" + bytes([grey]) * (3 * width) for _ in range(height))
+    return (b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+def images(width: int, height: int) -> Mutator:
+    """Two eyes of three images each under rec/, and the system file's camera set to them."""
+    def mutate(root: pathlib.Path) -> None:
+        for eye in ("left", "right"):
+            (root / "rec" / eye).mkdir(parents=True)
+            for k in range(3):
+                (root / "rec" / eye / f"{k:04d}.png").write_bytes(png(width, height, 40 + k))
+        set_json(SYSTEM, ["camera"], {"source": "images", "left": "rec/left/*.png",
+                                      "right": "rec/right/*.png"})(root)
+    return mutate
+
+
+_HELD_SOCKETS = []
+
+
+def dvrk_port_taken(root: pathlib.Path) -> None:
+    """The dvrk backend told to bind a UDP port this test holds: configure fails."""
+    import socket
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    _HELD_SOCKETS.append(sock)
+    set_json(SYSTEM, ["robot_io"], {"backend": "dvrk", "dvrk": {
+        "arm_listen": f"127.0.0.1:{sock.getsockname()[1]}"}})(root)
+
+
 class Case:
     def __init__(self, name: str, mutate: Mutator, file: str, field: Optional[str],
-                 also_run: bool = False, args: tuple = ()):
+                 also_run: bool = False, args: tuple = (), code: str = "config",
+                 message_has: tuple = (), run_only: bool = False):
         self.name = name
+        self.run_only = run_only    # only the real `run` (what --check does not start)
+        self.code = code            # the error object's code
+        self.message_has = message_has  # for code "camera": what the message must name
         self.mutate = mutate
         self.file = file            # relative to the copied config directory
         self.field = field          # expected JSON pointer / key; None: not checked ("" = whole file)
@@ -170,6 +213,26 @@ CASES = [
                  "  data: [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n"),
          "calibration/X_EW.yaml", "X_EW"),
     Case("X_RW: missing file", removed("calibration/X_RW.yaml"), SYSTEM, "/calibration/X_RW"),
+    # The camera section (issue 14): bad fields are config errors; a camera that cannot be
+    # opened, or whose images are not the calibrated size, is a "camera" error naming the eye.
+    Case("camera section: unknown source", set_json(SYSTEM, ["camera"], {"source": "webcam"}),
+         SYSTEM, "/camera/source"),
+    Case("camera section: video without its right eye",
+         set_json(SYSTEM, ["camera"], {"source": "video", "left": "rec/left.avi"}),
+         SYSTEM, "/camera/right"),
+    Case("camera: video file missing",
+         set_json(SYSTEM, ["camera"], {"source": "video", "left": "rec/left.avi",
+                                       "right": "rec/right.avi"}),
+         SYSTEM, None, also_run=True, code="camera", message_has=("left stream", "does not exist")),
+    Case("camera: V4L2 device missing",
+         set_json(SYSTEM, ["camera"], {"source": "device", "left": "/dev/needlepick-no-video0",
+                                       "right": "/dev/needlepick-no-video1"}),
+         SYSTEM, None, code="camera", message_has=("left stream", "/dev/needlepick-no-video0")),
+    Case("camera: images not the calibrated size", images(320, 240), SYSTEM, None, also_run=True,
+         code="camera", message_has=("left image", "320x240", "expected 640x480")),
+    # A backend that cannot configure stops `run` (never threads on a robot that is not there).
+    Case("robot: dvrk port taken", dvrk_port_taken, SYSTEM, None, code="robot",
+         message_has=("robot configure",), run_only=True),
 ]
 
 
@@ -194,8 +257,14 @@ def check_refusal(case: Case, root: pathlib.Path, code: int, out: str) -> list[s
         return problems + [f"stdout is not JSON: {out!r}"]
     if not isinstance(err, dict):
         return problems + [f"no error object: {lines[0]}"]
-    if err.get("code") != "config":
-        problems.append(f"code {err.get('code')!r}, expected 'config'")
+    if err.get("code") != case.code:
+        problems.append(f"code {err.get('code')!r}, expected {case.code!r}")
+    if case.code != "config":
+        message = err.get("message", "")
+        for part in case.message_has:
+            if part not in message:
+                problems.append(f"message does not name {part!r}: {message!r}")
+        return problems
     want_file = str(root / case.file)
     got_file = err.get("file", "")
     if os.path.normpath(got_file) != os.path.normpath(want_file):
@@ -240,7 +309,8 @@ def main() -> int:
             shutil.copytree(args.config_dir, root)
             case.mutate(root)
             extra = [a.format(root=root) for a in case.args]
-            modes = [["--check"]] + ([[]] if case.also_run else [])
+            modes = ([] if case.run_only else [["--check"]]) + \
+                ([[]] if case.also_run or case.run_only else [])
             for mode in modes:
                 label = f"{case.name} ({'run --check' if mode else 'run'})"
                 runs += 1

@@ -49,3 +49,70 @@ TEST_CASE("system config: integers above INT64_MAX are out of range", "[app][con
   doc["pipeline"] = {{"control_cpu", 18446744073709551615ULL}};
   CHECK(field_of_error(doc) == "/pipeline/control_cpu");
 }
+
+TEST_CASE("system config: the camera section", "[app][config]") {
+  SECTION("absent: the simulated endoscope") {
+    const SystemConfig c = parse_system_config(shipped(), kPath);
+    CHECK(c.camera.source == "sim");
+    CHECK_FALSE(c.camera.with_sim_robot);
+    CHECK(c.camera.sim_renderer.empty());
+  }
+  SECTION("video: two files relative to the system file, devices and pipelines as written") {
+    nlohmann::json doc = shipped();
+    doc["camera"] = {{"source", "video"}, {"left", "rec/left.avi"}, {"right", "/abs/right.avi"}};
+    const CameraConfig c = parse_system_config(doc, kPath).camera;
+    CHECK(c.left == (kPath.parent_path() / "rec/left.avi").string());
+    CHECK(c.right == "/abs/right.avi");
+    CHECK(c.layout == "two_streams");
+    CHECK(c.max_skew_s == Approx(0.02));
+    doc["camera"] = {{"source", "device"},
+                     {"left", "/dev/video2"},
+                     {"layout", "side_by_side"},
+                     {"frame_rate_hz", 30}};
+    const CameraConfig d = parse_system_config(doc, kPath).camera;
+    CHECK(d.left == "/dev/video2");
+    CHECK(d.right.empty());
+    CHECK(d.frame_rate_hz == 30.0);
+    doc["camera"] = {{"source", "gstreamer"},
+                     {"left", "v4l2src device=/dev/video0 ! videoconvert ! appsink"},
+                     {"right", "v4l2src device=/dev/video1 ! videoconvert ! appsink"}};
+    CHECK(parse_system_config(doc, kPath).camera.left.rfind("v4l2src", 0) == 0);
+  }
+  SECTION("images: a frame rate by default") {
+    nlohmann::json doc = shipped();
+    doc["camera"] = {
+        {"source", "images"}, {"left", "L/*.png"}, {"right", "R/*.png"}, {"with_sim_robot", true}};
+    const CameraConfig c = parse_system_config(doc, kPath).camera;
+    CHECK(c.frame_rate_hz == 25.0);
+    CHECK(c.with_sim_robot);
+  }
+  SECTION("bad values name the field") {
+    const auto field = [](const nlohmann::json& camera) {
+      nlohmann::json doc = shipped();
+      doc["camera"] = camera;
+      return field_of_error(doc);
+    };
+    CHECK(field({{"source", "webcam"}}) == "/camera/source");
+    CHECK(field({{"source", "video"}, {"right", "r.avi"}}) == "/camera/left");
+    CHECK(field({{"source", "video"}, {"left", "l.avi"}}) == "/camera/right");
+    CHECK(field({{"source", "video"}, {"left", ""}, {"right", "r.avi"}}) == "/camera/left");
+    CHECK(field({{"source", "sim"}, {"left", "l.avi"}}) == "/camera/left");
+    CHECK(field({{"source", "video"},
+                 {"left", "l.avi"},
+                 {"layout", "side_by_side"},
+                 {"right", "r.avi"}}) == "/camera/right");
+    CHECK(
+        field({{"source", "images"}, {"left", "l"}, {"right", "r"}, {"layout", "side_by_side"}}) ==
+        "/camera/layout");
+    CHECK(field({{"source", "video"}, {"left", "l"}, {"right", "r"}, {"max_skew_s", -1}}) ==
+          "/camera/max_skew_s");
+    CHECK(field({{"source", "video"}, {"left", "l"}, {"right", "r"}, {"fps", 25}}) ==
+          "/camera/fps");
+    CHECK(field({{"with_sim_robot", true}}) == "/camera/with_sim_robot");
+    CHECK(field({{"source", "video"},
+                 {"left", "l"},
+                 {"right", "r"},
+                 {"sim", {{"renderer", "sim/renderer.json"}}}}) == "/camera/sim");
+    CHECK(field({{"sim", {{"renderer", "nope.json"}}}}) == "/camera/sim/renderer");
+  }
+}

@@ -136,11 +136,76 @@ TEST_CASE("video source splits a side-by-side stream", "[vision][source]") {
   }
   CHECK(source.next(Timestamp{0}).status().code() == StatusCode::kUnavailable);
 
+  // A stream that is not the expected size is refused when it is opened, naming it.
   VideoSourceOptions wrong = options;
   wrong.width_px = 640;
-  VideoStereoSource mismatched(wrong);
-  CHECK(mismatched.next(Timestamp{0}).status().code() == StatusCode::kInvalidArgument);
-  CHECK(mismatched.stats().bad_frames == 1);
+  CHECK_THROWS_WITH(VideoStereoSource(wrong),
+                    Catch::Contains("side-by-side stream") &&
+                        Catch::Contains("is 160x120 per eye, expected 640x120"));
+}
+
+TEST_CASE("video source paces a file at its own frame rate and names a wrong-sized eye",
+          "[vision][source]") {
+  const auto dir = fresh_dir("video_rate");
+  write_video(dir / "left.avi", 3, 12.5, 0);
+  write_video(dir / "right.avi", 3, 12.5, 0);
+  VideoSourceOptions options;
+  options.left = (dir / "left.avi").string();
+  options.right = (dir / "right.avi").string();
+  const VideoStereoSource source(options);
+  REQUIRE(source.frame_period().has_value());
+  CHECK(to_seconds(*source.frame_period()) == Approx(0.08).epsilon(0.01));
+  options.frame_rate_hz = 50.0;
+  CHECK(to_seconds(*VideoStereoSource(options).frame_period()) == Approx(0.02));
+  options.width_px = 320;
+  options.height_px = 240;
+  CHECK_THROWS_WITH(VideoStereoSource(options),
+                    Catch::Contains("left stream") && Catch::Contains("expected 320x240"));
+}
+
+TEST_CASE("image globs are paired by sorted name and checked on the first pair",
+          "[vision][source]") {
+  const auto dir = fresh_dir("image_globs");
+  std::filesystem::create_directories(dir / "L");
+  std::filesystem::create_directories(dir / "R");
+  // Names that sort by position, not by a number in a pattern; the right eye has one fewer.
+  const std::vector<std::string> names = {"a_first.png", "b_second.png", "c_third.png"};
+  for (std::size_t k = 0; k < names.size(); ++k) {
+    cv::imwrite((dir / "L" / names[k]).string(), test_image(static_cast<int>(k), 0));
+    if (k < 2) cv::imwrite((dir / "R" / names[k]).string(), test_image(static_cast<int>(k), 1));
+  }
+  std::ofstream(dir / "L" / "z_notes.txt") << "not an image";  // matches no *.png
+  ImageSequenceOptions options;
+  options.left_glob = (dir / "L" / "*.png").string();
+  options.right_glob = (dir / "R" / "*.png").string();
+  options.frame_rate_hz = 10.0;
+  ImageSequenceStereoSource source(options);
+  CHECK(source.size() == 3);
+  CHECK(source.image_size() == test_image(0, 0).size());
+  REQUIRE(source.frame_period().has_value());
+  CHECK(to_seconds(*source.frame_period()) == Approx(0.1));
+  for (int k = 0; k < 2; ++k) {
+    const auto frame = source.next(Timestamp{0});
+    REQUIRE(frame.is_ok());
+    CHECK(frame->left_index == k);
+    CHECK(grey(frame->left) == Approx(20.0 + 20.0 * k));
+    CHECK(grey(frame->right) == Approx(21.0 + 20.0 * k));
+    CHECK(to_seconds(frame->left_source_stamp) == Approx(0.1 * k));
+  }
+  const auto unpaired = source.next(Timestamp{0});
+  CHECK(unpaired.status().code() == StatusCode::kStale);
+  CHECK_THAT(unpaired.status().message(), Catch::Contains("the right image is missing"));
+  CHECK(source.exhausted());
+
+  ImageSequenceOptions none = options;
+  none.right_glob = (dir / "R" / "*.jpg").string();
+  CHECK_THROWS_WITH(ImageSequenceStereoSource(none),
+                    Catch::Contains("no file matches the right glob"));
+  ImageSequenceOptions sized = options;
+  sized.width_px = 640;
+  sized.height_px = 480;
+  CHECK_THROWS_WITH(ImageSequenceStereoSource(sized),
+                    Catch::Contains("the left image") && Catch::Contains("expected 640x480"));
 }
 
 TEST_CASE("video source names a stream it cannot open", "[vision][source]") {
