@@ -27,7 +27,7 @@ enum class StatusCode {
 /// Stable lower-case slug of a code, used in CLI and API error objects.
 std::string_view status_slug(StatusCode code);
 
-class Status {
+class [[nodiscard]] Status {
  public:
   Status() = default;
   Status(StatusCode code, std::string message) : code_(code), message_(std::move(message)) {}
@@ -45,7 +45,7 @@ class Status {
 
 /// Either a value or a non-OK status.
 template <typename T>
-class Result {
+class [[nodiscard]] Result {
  public:
   Result(T value) : data_(std::move(value)) {}         // NOLINT: implicit by design
   Result(Status status) : data_(std::move(status)) {}  // NOLINT: implicit by design

@@ -97,7 +97,7 @@ int main(int argc, char** argv) {
     }
     if (!tracking) {
       if (s.operating_state.state == OperatingState::kEnabled && !homing_requested) {
-        io->state_command(StateCommand::kHome);
+        if (Status h = io->state_command(StateCommand::kHome); !h) fail("home", h.message());
         homing_requested = true;
       } else if (homing_requested && s.operating_state.is_homed && !s.operating_state.is_busy) {
         tracking = true;

@@ -133,7 +133,7 @@ struct Fixture {
     stream(local_cp(t));
     stream(jaw(StateKind::kMeasured, t));
     stream(jaw(StateKind::kSetpoint, t));
-    read_until_received(before + 6);
+    (void)read_until_received(before + 6);
   }
 
   std::vector<std::string> commands() { return streamer.drain(100ms); }
@@ -217,7 +217,7 @@ TEST_CASE("dvrk: no command of any kind before a valid measured_js and a known s
   }
   SECTION("an operating state alone is not enough") {
     f.stream(operating_state(OperatingState::kEnabled, true, 1.0));
-    f.read_until_received(1);
+    (void)f.read_until_received(1);
     CHECK_FALSE(f.client.talking());
     CHECK_FALSE(f.client.hold().is_ok());
     CHECK(f.client.write(f.now).is_ok());
@@ -226,7 +226,7 @@ TEST_CASE("dvrk: no command of any kind before a valid measured_js and a known s
   SECTION("measured_js with Valid false") {
     f.stream(operating_state(OperatingState::kEnabled, true, 1.0));
     f.stream(measured_js(1.0, 0.0, false));
-    f.read_until_received(2);
+    (void)f.read_until_received(2);
     CHECK_FALSE(f.client.talking());
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("not valid"));
     CHECK_FALSE(f.client.servo_jp(kQ).is_ok());
@@ -234,7 +234,7 @@ TEST_CASE("dvrk: no command of any kind before a valid measured_js and a known s
   }
   SECTION("measured_js without any operating state") {
     f.stream(measured_js(1.0, 0.0));
-    f.read_until_received(1);
+    (void)f.read_until_received(1);
     CHECK_FALSE(f.client.talking());
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("operating_state"));
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("read-commands"));
@@ -260,7 +260,7 @@ TEST_CASE("dvrk: UNDEFINED, snake-like and unknown tools are not ready, with a r
         R"("Valid":true,"AutomaticTimestamp":true}})"
         "\n",
         f.client.arm_port());
-    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    (void)f.read_until([&] { return !f.client.state().link_problem.empty(); });
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("8 joints"));
     CHECK_FALSE(f.client.talking());
     CHECK(f.client.servo_jp(kQ).code() == StatusCode::kFailedPrecondition);
@@ -271,7 +271,7 @@ TEST_CASE("dvrk: UNDEFINED, snake-like and unknown tools are not ready, with a r
         R"({"measured_js":{"Name":["yaw","pitch","insertion","disc_1","disc_2","disc_3",)"
         R"("disc_4"],"Position":[0,0,0.1,0,0,0,0],"Timestamp":2.0,"Valid":true}})",
         f.client.arm_port());
-    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    (void)f.read_until([&] { return !f.client.state().link_problem.empty(); });
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("7 joints"));
   }
   SECTION("six joints with other names") {
@@ -279,7 +279,7 @@ TEST_CASE("dvrk: UNDEFINED, snake-like and unknown tools are not ready, with a r
     f.streamer.send_to(R"({"measured_js":{"Name":["j1","j2","j3","j4","j5","j6"],)"
                        R"("Position":[0,0,0.1,0,0,0],"Timestamp":2.0,"Valid":true}})",
                        f.client.arm_port());
-    f.read_until([&] { return !f.client.state().link_problem.empty(); });
+    (void)f.read_until([&] { return !f.client.state().link_problem.empty(); });
     CHECK_THAT(f.client.state().link_problem, Catch::Contains("unknown tool"));
   }
 }
@@ -297,7 +297,7 @@ TEST_CASE("dvrk: a streamer that lacks needed items is named with what to add", 
   f.stream(jaw(StateKind::kMeasured, 1.0));
   f.stream(setpoint_cp);
   f.stream(jaw(StateKind::kSetpoint, 1.0));
-  f.read_until_received(4);
+  (void)f.read_until_received(4);
   CHECK_FALSE(f.client.talking());
   f.now += 300ms;  // past items_grace
   (void)f.client.read(f.now);
@@ -313,11 +313,11 @@ TEST_CASE("dvrk: operating_state as an event on change or as a read command", "[
   SECTION("an event without a timestamp, once") {
     f.stream(operating_state(OperatingState::kDisabled, false, 0.0));
     f.stream(measured_js(1.0, 0.0));
-    f.read_until_received(2);
+    (void)f.read_until_received(2);
     CHECK(f.client.talking());
     CHECK(f.client.state().operating_state.state == OperatingState::kDisabled);
     f.stream(operating_state(OperatingState::kEnabled, false, 0.0));
-    f.read_until(
+    (void)f.read_until(
         [&] { return f.client.state().operating_state.state == OperatingState::kEnabled; });
     CHECK(f.client.protocol_counters().operating_state_repeats == 0);
   }
@@ -325,7 +325,7 @@ TEST_CASE("dvrk: operating_state as an event on change or as a read command", "[
     f.stream(operating_state(OperatingState::kEnabled, true, 2.0));
     f.stream(operating_state(OperatingState::kEnabled, true, 2.01));
     f.stream(operating_state(OperatingState::kDisabled, false, 1.99));
-    f.read_until_received(3);
+    (void)f.read_until_received(3);
     CHECK(f.client.state().operating_state.state == OperatingState::kEnabled);
     CHECK(f.client.counters().out_of_order == 1);
     CHECK(f.client.protocol_counters().operating_state_repeats >= 1);
@@ -345,12 +345,12 @@ TEST_CASE("dvrk: a silent robot goes stale after stale_after on the caller's clo
   CHECK(f.client.servo_jp(kQ).code() == StatusCode::kStale);
   SECTION("a duplicate of old state does not refresh it") {
     f.stream(measured_js(1.0, 0.05));
-    f.read_until([&] { return f.client.counters().duplicates >= 1; });
+    (void)f.read_until([&] { return f.client.counters().duplicates >= 1; });
     CHECK(f.client.state().stale);
   }
   SECTION("new state does") {
     f.stream(measured_js(1.1, 0.06));
-    f.read_until([&] { return !f.client.state().stale; });
+    (void)f.read_until([&] { return !f.client.state().stale; });
     CHECK(f.client.state().measured_js.position[0] == 0.06);
   }
 }
@@ -361,12 +361,12 @@ TEST_CASE("dvrk: reordered and duplicated datagrams never move state backwards",
   f.stream(measured_js(3.0, 0.3));
   f.stream(measured_js(2.0, 0.2));  // late
   f.stream(measured_js(3.0, 0.3));  // duplicate
-  f.read_until(
+  (void)f.read_until(
       [&] { return f.client.counters().out_of_order >= 1 && f.client.counters().duplicates >= 1; });
   CHECK(f.client.state().measured_js.position[0] == 0.3);
   SECTION("kinds are ordered independently") {
     f.stream(setpoint_js(2.5, kQ));
-    f.read_until([&] { return f.client.state().setpoint_js.stamp == from_seconds(2.5); });
+    (void)f.read_until([&] { return f.client.state().setpoint_js.stamp == from_seconds(2.5); });
   }
 }
 
@@ -380,10 +380,10 @@ TEST_CASE("dvrk: malformed datagrams and other hosts are dropped and change noth
         R"({"operating_state":{"State":"MAYBE","IsHomed":true,"IsBusy":false}})"}) {
     f.streamer.send_to(garbage, f.client.arm_port());
   }
-  f.read_until([&] { return f.client.counters().messages_rejected >= 6; });
+  (void)f.read_until([&] { return f.client.counters().messages_rejected >= 6; });
   UdpTestPeer stranger("127.0.0.2", 0);  // loopback, but another host address
   stranger.send_to(encode(measured_js(9.0, 0.9)), f.client.arm_port());
-  f.read_until([&] { return f.client.protocol_counters().foreign >= 1; });
+  (void)f.read_until([&] { return f.client.protocol_counters().foreign >= 1; });
   CHECK(f.client.state().measured_js.position == before.measured_js.position);
   CHECK_FALSE(f.client.last_rejection().empty());
   // Commands still go to the streamer, never to the stranger.
@@ -442,7 +442,7 @@ TEST_CASE("dvrk: power and homing only through the system streamer", "[dvrk]") {
     UdpTestPeer system;
     system.send_to("{\"calibration_mode\":null}\n", f.client.system_port());
     f.stream_all(1.0, OperatingState::kDisabled, false);
-    f.read_until([&] { return f.client.protocol_counters().system_received >= 1; });
+    (void)f.read_until([&] { return f.client.protocol_counters().system_received >= 1; });
     REQUIRE(f.client.state_command(StateCommand::kEnable).is_ok());
     REQUIRE(f.client.state_command(StateCommand::kHome).is_ok());
     REQUIRE(f.client.write(f.now).is_ok());
@@ -498,7 +498,7 @@ TEST_CASE("dvrk: a cold arm (never powered) is heard, not stale, and can be powe
   UdpTestPeer system;
   // Before the system streamer is heard, a state command is refused, not dropped.
   f.stream(operating_state(OperatingState::kDisabled, false, 0.0));
-  f.read_until_received(1);
+  (void)f.read_until_received(1);
   const Status early = f.client.state_command(StateCommand::kEnable);
   CHECK(early.code() == StatusCode::kUnavailable);
   CHECK_THAT(early.message(), Catch::Contains("system streamer has not been heard"));
@@ -512,11 +512,11 @@ TEST_CASE("dvrk: a cold arm (never powered) is heard, not stale, and can be powe
     f.streamer.send_to(cold_js, f.client.arm_port());
     system.send_to("{\"calibration_mode\":null}\n", f.client.system_port());
     f.now += 10ms;
-    f.read_until([&] {
+    (void)f.read_until([&] {
       return f.client.protocol_counters().system_received >= static_cast<std::uint64_t>(period + 1);
     });
   }
-  f.read_until([&] { return f.client.counters().messages_received >= 4; });
+  (void)f.read_until([&] { return f.client.counters().messages_received >= 4; });
   CHECK_FALSE(f.client.state().stale);  // a DISABLED arm repeating itself is alive
   CHECK_THAT(f.client.state().link_problem, Catch::Contains("not valid yet"));
   CHECK_THAT(f.client.state().link_problem, Catch::Contains("not powered"));
@@ -538,7 +538,7 @@ TEST_CASE("dvrk: an ENABLED arm whose joints stop advancing is stale", "[dvrk]")
   for (int i = 0; i < 8; ++i) {
     f.now += 10ms;
     f.stream(measured_js(1.0, 0.05));
-    f.read_until(
+    (void)f.read_until(
         [&] { return f.client.counters().duplicates >= static_cast<std::uint64_t>(i + 1); });
   }
   CHECK(f.client.state().stale);

@@ -41,7 +41,7 @@ struct Loop {
     now += kMs;
     REQUIRE(io.read(now));
     command();
-    io.write(now);
+    REQUIRE(io.write(now).is_ok());
   }
   void run(double seconds) {
     const int cycles = static_cast<int>(std::lround(seconds * 1e3));

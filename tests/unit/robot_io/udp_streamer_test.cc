@@ -322,7 +322,7 @@ TEST_CASE("streamer: commands from whoever sends, bursts, void payloads, strings
   CHECK(arm.state().operating_state.state == OperatingState::kDisabled);
 
   // A burst within one period: all executed in order, the last servo_jp is the arm's goal.
-  arm.state_command(StateCommand::kEnable);
+  REQUIRE(arm.state_command(StateCommand::kEnable).is_ok());
   (void)arm.write(now);
   arm.delivered.clear();
   for (int i = 1; i <= 10; ++i) {
