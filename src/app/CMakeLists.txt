@@ -9,7 +9,8 @@ add_library(needlepick_app_lib
   kinematics_command.cc
   robot_bringup.cc
   run_command.cc
-  system_config.cc)
+  system_config.cc
+  track_command.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io
   needlepick_firmware_renderer needlepick_evaluation needlepick_server ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.

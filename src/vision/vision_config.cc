@@ -14,7 +14,9 @@ namespace {
 constexpr const char* kSchemaName = "vision.schema.json";
 constexpr int kVersion = 1;
 
-NeedleModelConfig parse_needle(ConfigReader r) {
+}  // namespace
+
+NeedleModelConfig parse_needle_config(ConfigReader r) {
   NeedleModelConfig c;
   c.arc_length_m = r.number("arc_length_m", c.arc_length_m, 1e-3, 0.2);
   c.arc_fraction = r.number("arc_fraction", c.arc_fraction, 0.05, 1.0);
@@ -39,6 +41,8 @@ NeedleModelConfig parse_needle(ConfigReader r) {
   }
   return c;
 }
+
+namespace {
 
 MarkerDetectorConfig parse_detector(ConfigReader r) {
   MarkerDetectorConfig c;
@@ -180,7 +184,7 @@ VisionConfig parse_vision_config(const nlohmann::json& doc, const std::string& f
   ConfigReader root(doc, file);
   root.check_header(kSchemaName, kVersion);
   VisionConfig c;
-  c.needle = parse_needle(root.optional_object("needle"));
+  c.needle = parse_needle_config(root.optional_object("needle"));
   c.detector = parse_detector(root.optional_object("detector"));
   c.tracker = parse_tracker(root.optional_object("tracker"));
   c.triangulator = parse_triangulator(root.optional_object("triangulator"));

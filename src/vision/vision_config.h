@@ -19,6 +19,10 @@
 
 namespace needlepick {
 
+/// The "needle" section of vision.json (every field optional; unknown fields are errors);
+/// finishes it. Throws ConfigError naming the field.
+NeedleModelConfig parse_needle_config(ConfigReader section);
+
 struct VisionConfig {
   NeedleModelConfig needle;
   MarkerDetectorConfig detector;

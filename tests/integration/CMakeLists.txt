@@ -46,3 +46,10 @@ add_test(NAME run_config_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/run_config_test.py
     --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
 set_tests_properties(run_config_test PROPERTIES TIMEOUT 300 LABELS integration)
+
+# `needlepick track` on images the test draws itself (issue 14).
+needlepick_add_test(NAME track_command_test
+  SOURCES track_command_test.cc
+  LIBS needlepick_vision nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(track_command_test needlepick)
