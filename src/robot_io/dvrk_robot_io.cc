@@ -1,5 +1,6 @@
 #include "robot_io/dvrk_robot_io.h"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <utility>
@@ -231,60 +232,69 @@ bool DvrkRobotIo::post(const LinkCommand& c) { return link_impl_.post(c); }
 Status DvrkRobotIo::write(Timestamp now) {
   if (!active_) return Status{StatusCode::kUnavailable, "dvrk backend is not active"};
   ++link_.counters.writes;
-  Status result = Status::ok();
-  const auto send = [&](const LinkCommand& c) {
-    if (!post(c) && result) {
-      result = Status{StatusCode::kUnavailable, "dvrk: command queue to the I/O thread is full"};
-    }
-  };
+  // A full queue to the I/O thread is not an error of this write: what could not be posted stays
+  // pending and goes out on a later tick (the newest setpoint replacing it). An I/O thread that
+  // stays stuck stops delivering state too, and the state going stale is what holds the task.
   using K = LinkCommand::Kind;
   // Power and homing go to the system streamer once it and the arm's (defined) operating state
   // were heard: an arm that was never powered streams no valid joints yet.
-  for (std::size_t i = 0; state_commands_allowed() && i < queued_state_count_; ++i) {
-    switch (queued_state_commands_[i]) {
+  std::size_t posted_state = 0;
+  for (; state_commands_allowed() && posted_state < queued_state_count_; ++posted_state) {
+    K kind = K::kPowerOn;
+    switch (queued_state_commands_[posted_state]) {
       case StateCommand::kEnable:
-        send(LinkCommand{K::kPowerOn, {}, 0.0});
+        kind = K::kPowerOn;
         break;
       case StateCommand::kHome:
-        send(LinkCommand{K::kHome, {}, 0.0});
+        kind = K::kHome;
         break;
       case StateCommand::kDisable:
-        send(LinkCommand{K::kPowerOff, {}, 0.0});
+        kind = K::kPowerOff;
         break;
       default:
-        break;  // refused by state_command()
+        continue;  // refused by state_command()
     }
+    if (!post(LinkCommand{kind, {}, 0.0})) break;  // this one and the rest on the next tick
   }
-  queued_state_count_ = 0;
+  if (state_commands_allowed() && posted_state < queued_state_count_) {
+    std::copy(queued_state_commands_.begin() + static_cast<std::ptrdiff_t>(posted_state),
+              queued_state_commands_.begin() + static_cast<std::ptrdiff_t>(queued_state_count_),
+              queued_state_commands_.begin());
+    queued_state_count_ -= posted_state;
+  } else {
+    queued_state_count_ = 0;
+  }
   if (!talking_) {
     // Nothing to the arm before a valid measured_js and a known operating state.
     pending_motion_.reset();
     pending_jaw_rad_.reset();
     hold_pending_ = false;
-    return result;
+    return Status::ok();
   }
-  if (hold_pending_) {
-    send(LinkCommand{K::kHold, {}, 0.0});
+  if (hold_pending_ && post(LinkCommand{K::kHold, {}, 0.0})) {
     hold_pending_ = false;
     pending_motion_.reset();
     pending_jaw_rad_.reset();  // hold means the jaw too
   }
+  if (hold_pending_) return Status::ok();  // no motion may overtake a hold not yet posted
   const bool servo_due =
       !last_servo_sent_ || now - *last_servo_sent_ >= servo_period_ || now < *last_servo_sent_;
   if (servo_due && (pending_motion_ || pending_jaw_rad_)) {
-    if (pending_motion_) {
-      send(*pending_motion_);
+    if (pending_motion_ && post(*pending_motion_)) {
       if (pending_motion_->kind == K::kServoJp) ++servo_sent_;
+      pending_motion_.reset();
     }
-    if (pending_jaw_rad_) send(LinkCommand{K::kJawServoJp, {}, *pending_jaw_rad_});
-    pending_motion_.reset();
-    pending_jaw_rad_.reset();
-    // Keep the rate on its grid; after a pause start afresh.
-    last_servo_sent_ = (last_servo_sent_ && now - *last_servo_sent_ < 2 * servo_period_)
-                           ? *last_servo_sent_ + servo_period_
-                           : now;
+    if (pending_jaw_rad_ && post(LinkCommand{K::kJawServoJp, {}, *pending_jaw_rad_})) {
+      pending_jaw_rad_.reset();
+    }
+    if (!pending_motion_ && !pending_jaw_rad_) {
+      // Keep the rate on its grid; after a pause start afresh.
+      last_servo_sent_ = (last_servo_sent_ && now - *last_servo_sent_ < 2 * servo_period_)
+                             ? *last_servo_sent_ + servo_period_
+                             : now;
+    }
   }
-  return result;
+  return Status::ok();
 }
 
 Status DvrkRobotIo::check_motion_allowed(std::string_view what) const {
