@@ -7,7 +7,6 @@ add_library(needlepick_app_lib
   cli.cc
   evaluate_command.cc
   kinematics_command.cc
-  robot_bringup.cc
   run_command.cc
   system_config.cc
   track_command.cc)

@@ -7,8 +7,10 @@
 #include <chrono>
 #include <cstdlib>
 #include <iostream>
+#include <optional>
 #include <random>
 #include <sstream>
+#include <string>
 #include <thread>
 
 #include "app/system_config.h"
@@ -182,13 +184,21 @@ std::unique_ptr<StereoSource> open_camera(const CameraConfig& cam, cv::Size imag
 }
 
 namespace {
+/// $NEEDLEPICK_LISTEN, read by `run` and `health` alike when --listen is not given, so that a
+/// container's HEALTHCHECK checks the address its controller was told to listen on.
+std::optional<std::string> listen_from_env() {
+  const char* env = std::getenv("NEEDLEPICK_LISTEN");
+  if (env == nullptr || *env == '\0') return std::nullopt;
+  return std::string(env);
+}
+
 nlohmann::json run(const std::vector<std::string>& raw) {
   const Arguments args(raw, {"config", "listen", "token", "task", "vision", "scene", "camera"},
                        {"check"});
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
-  const std::string listen = args.optional("listen").value_or(cfg.listen);
+  const std::string listen = args.optional("listen").value_or(listen_from_env().value_or(cfg.listen));
   const std::size_t colon = listen.rfind(':');
   if (colon == std::string::npos || colon == 0) {
     throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
@@ -361,7 +371,8 @@ nlohmann::json run(const std::vector<std::string>& raw) {
 /// `needlepick health`: GET /healthz of a running controller (the container's HEALTHCHECK).
 nlohmann::json health(const std::vector<std::string>& raw) {
   const Arguments args(raw, {"listen", "timeout"});
-  const std::string listen = args.optional("listen").value_or("127.0.0.1:8080");
+  const std::string listen =
+      args.optional("listen").value_or(listen_from_env().value_or("127.0.0.1:8080"));
   const std::size_t colon = listen.rfind(':');
   if (colon == std::string::npos) throw usage_error("--listen must be HOST:PORT");
   const long long timeout_ms = args.integer("timeout", 2000, 1, 60000);
@@ -403,14 +414,15 @@ std::vector<Subcommand> run_commands() {
            "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN] [--task FILE] "
            "[--vision FILE] [--scene FILE] [--camera FILE] [--check]",
            "Start the controller (simulated robot by default): the real-time pipeline and the "
-           "HTTP/WebSocket API with the status page. Prints one JSON line with the URL (token in "
+           "HTTP/WebSocket API with the status page. Listens on --listen, else "
+           "$NEEDLEPICK_LISTEN, else the system file's listen. Prints one JSON line with the URL (token in "
            "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0. --check only "
            "loads every configuration and calibration file a run would (--scene and --camera: the "
            "simulated scene and endoscope) and exits.",
            run},
           {"health", "needlepick health [--listen HOST:PORT] [--timeout MS]",
            "Checks that a controller answers GET /healthz (exit 0) — the container's "
-           "HEALTHCHECK. Default 127.0.0.1:8080.",
+           "HEALTHCHECK. Default $NEEDLEPICK_LISTEN, else 127.0.0.1:8080.",
            health}};
 }
 

@@ -5,6 +5,7 @@
 #include <opencv2/core.hpp>
 
 #include "calibration/transform_file.h"
+#include "control/arm_bringup.h"
 #include "control/joint_controller.h"
 #include "control/task_controller.h"
 #include "firmware_sim/grasp_outcome.h"
@@ -149,7 +150,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   (void)io->configure();
   (void)io->activate();
   Timestamp now{0};
-  enum class Bringup { kEnable, kHome, kMoveHome, kReady } bringup = Bringup::kEnable;
+  // Enable and home through the same step object as `run` (control::ArmBringup), then move to
+  // the task home.
+  enum class Bringup { kEnableHome, kMoveHome, kReady } bringup = Bringup::kEnableHome;
+  control::ArmBringup arm_bringup;
+  arm_bringup.start(now);
   bool command_sent = false;
 
   Timestamp next_frame = t_perception;
@@ -172,17 +177,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
     scene.step(now);
 
     switch (bringup) {
-      case Bringup::kEnable:
-        if (!command_sent) {
-          (void)io->state_command(StateCommand::kEnable);
-          command_sent = true;
-        } else if (state.operating_state.state == OperatingState::kEnabled) {
-          (void)io->state_command(StateCommand::kHome);
-          bringup = Bringup::kHome;
+      case Bringup::kEnableHome:
+        if (const std::optional<StateCommand> c = arm_bringup.step(now, state)) {
+          (void)io->state_command(*c);
         }
-        break;
-      case Bringup::kHome:
-        if (state.operating_state.is_homed && !state.operating_state.is_busy) {
+        if (arm_bringup.done()) {
           (void)io->move_jp(task.home_joints());
           bringup = Bringup::kMoveHome;
           command_sent = false;

@@ -304,6 +304,27 @@ def main() -> int:
         if not ok:
             print(f"         exit {code}: {out.strip()} {err.strip()[-400:]}")
             failed.append("shipped configuration")
+        # --listen, else $NEEDLEPICK_LISTEN, else the system file; `health` reads the same
+        # variable (the container's HEALTHCHECK checks where its controller listens).
+        env = dict(os.environ, NEEDLEPICK_LISTEN="127.0.0.1:18123")
+        listens = []
+        for extra in ([], ["--listen", "127.0.0.1:18124"]):
+            p = subprocess.run([binary, "run", "--check", "--config", str(root / SYSTEM)] + extra,
+                               env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                               timeout=args.timeout)
+            listens.append(json.loads(p.stdout).get("listen") if p.returncode == 0 else p.stdout)
+        h = subprocess.run([binary, "health", "--timeout", "500"],
+                           env=dict(os.environ, NEEDLEPICK_LISTEN="127.0.0.1:1"),
+                           stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                           timeout=args.timeout)
+        ok = (listens == ["127.0.0.1:18123", "127.0.0.1:18124"] and h.returncode == 1
+              and "127.0.0.1:1" in h.stdout)
+        print(f"[{'  OK  ' if ok else ' FAIL '}] listen: --listen, else $NEEDLEPICK_LISTEN "
+              "(run and health)", flush=True)
+        print(f"         run --check listens {listens}; health exit {h.returncode}: "
+              f"{h.stdout.strip()[:200]}", flush=True)
+        if not ok:
+            failed.append("listen from the environment")
         for i, case in enumerate(CASES):
             root = pathlib.Path(tmp) / f"case{i}"
             shutil.copytree(args.config_dir, root)
