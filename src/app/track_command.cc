@@ -69,11 +69,11 @@ std::unique_ptr<StereoSource> open_source(const std::string& left, const std::st
 }
 
 nlohmann::json track(const std::vector<std::string>& raw) {
-  const Arguments args(raw, {"left", "right", "stereo", "needle", "vision", "out", "max-frames",
-                             "frame-rate"});
+  const Arguments args(
+      raw, {"left", "right", "stereo", "needle", "vision", "out", "max-frames", "frame-rate"});
   const StereoRig rig = StereoRig::load(args.required("stereo"));
-  VisionConfig vision = load_vision_config(args.optional("vision").value_or(
-      default_vision_config_path().string()));
+  VisionConfig vision =
+      load_vision_config(args.optional("vision").value_or(default_vision_config_path().string()));
   if (const auto needle = args.optional("needle")) vision.needle = load_needle_file(*needle);
   const long long max_frames = args.integer("max-frames", 0, 0, 100000000);
   const std::vector<double> rate =
@@ -144,21 +144,22 @@ nlohmann::json track(const std::vector<std::string>& raw) {
   }
   const double wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
-  if (out.is_open() && !out.flush()) throw CliError("io", "cannot write " + *args.optional("out"), 1);
+  if (out.is_open() && !out.flush())
+    throw CliError("io", "cannot write " + *args.optional("out"), 1);
   if (frames == 0) throw CliError("camera", "no stereo pair could be read", 1);
-  return {{"frames", frames},
-          {"tracked", tracked},
-          {"partial", partial},
-          {"lost", lost},
-          {"refused", refused},
-          {"source_errors", source_errors},
-          {"pairs_per_s", perception_s > 0.0 ? frames / perception_s : 0.0},
-          {"latency_ms",
-           {{"median", percentile(latency_s, 0.5) * 1e3},
-            {"p95", percentile(latency_s, 0.95) * 1e3}}},
-          {"wall_s", wall_s},
-          {"image_size_px", {rig.image_size().width, rig.image_size().height}},
-          {"results", std::move(results)}};
+  return {
+      {"frames", frames},
+      {"tracked", tracked},
+      {"partial", partial},
+      {"lost", lost},
+      {"refused", refused},
+      {"source_errors", source_errors},
+      {"pairs_per_s", perception_s > 0.0 ? frames / perception_s : 0.0},
+      {"latency_ms",
+       {{"median", percentile(latency_s, 0.5) * 1e3}, {"p95", percentile(latency_s, 0.95) * 1e3}}},
+      {"wall_s", wall_s},
+      {"image_size_px", {rig.image_size().width, rig.image_size().height}},
+      {"results", std::move(results)}};
 }
 
 }  // namespace

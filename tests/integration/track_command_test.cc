@@ -135,7 +135,8 @@ TEST_CASE("track: finds the markers on images another renderer drew", "[app][tra
         {"arc_fraction", n.arc_fraction},
         {"wire_diameter_m", n.wire_diameter_m},
         {"marker_arc_fractions", n.marker_arc_fractions},
-        {"marker_band_length_m", n.marker_band_length_m}}.dump();
+        {"marker_band_length_m",
+         n.marker_band_length_m}}.dump();
   }
 
   std::mt19937 rng(5);
@@ -143,9 +144,8 @@ TEST_CASE("track: finds the markers on images another renderer drew", "[app][tra
   // The right eye sees the same tissue shifted by the disparity of a plane 12 cm away.
   cv::Mat background_right;
   const double shift_px = rig.K2()(0, 0) * rig.baseline_m() / 0.12;
-  cv::warpAffine(background_left, background_right,
-                 cv::Matx23d(1, 0, -shift_px, 0, 1, 0), size, cv::INTER_LINEAR,
-                 cv::BORDER_REFLECT);
+  cv::warpAffine(background_left, background_right, cv::Matx23d(1, 0, -shift_px, 0, 1, 0), size,
+                 cv::INTER_LINEAR, cv::BORDER_REFLECT);
   const Pose X_FE = rig.X_FE();
   constexpr int kFrames = 60;
   std::vector<std::array<Vector3, kMarkerCount>> truth;
@@ -174,7 +174,8 @@ TEST_CASE("track: finds the markers on images another renderer drew", "[app][tra
     for (int eye = 0; eye < 2; ++eye) {
       cv::Mat image = (eye == 0 ? background_left : background_right).clone();
       const Pose X_CN = eye == 0 ? X_EN : X_FE * X_EN;
-      draw_needle(image, model, X_CN, eye == 0 ? rig.K1() : rig.K2(), eye == 0 ? rig.D1() : rig.D2());
+      draw_needle(image, model, X_CN, eye == 0 ? rig.K1() : rig.K2(),
+                  eye == 0 ? rig.D1() : rig.D2());
       cv::Mat sensor(size, CV_32FC3);
       cv::randn(sensor, cv::Scalar::all(0), cv::Scalar::all(2.5));
       image += sensor;
@@ -188,11 +189,11 @@ TEST_CASE("track: finds the markers on images another renderer drew", "[app][tra
   }
 
   truth_file.close();
-  testing::ChildProcess track(std::string(NEEDLEPICK_BIN_DIR) + "/needlepick",
-                              {"track", "--left", (dir / "L" / "*.jpg").string(), "--right",
-                               (dir / "R" / "*.jpg").string(), "--stereo", kStereo.string(),
-                               "--needle", (dir / "needle.json").string(), "--out",
-                               (dir / "results.jsonl").string()});
+  testing::ChildProcess track(
+      std::string(NEEDLEPICK_BIN_DIR) + "/needlepick",
+      {"track", "--left", (dir / "L" / "*.jpg").string(), "--right", (dir / "R" / "*.jpg").string(),
+       "--stereo", kStereo.string(), "--needle", (dir / "needle.json").string(), "--out",
+       (dir / "results.jsonl").string()});
   const std::optional<std::string> line = track.read_line(120s);
   REQUIRE(line.has_value());
   REQUIRE(track.wait(10s) == 0);
