@@ -198,13 +198,15 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
-  const std::string listen = args.optional("listen").value_or(listen_from_env().value_or(cfg.listen));
+  const std::string listen =
+      args.optional("listen").value_or(listen_from_env().value_or(cfg.listen));
   const std::size_t colon = listen.rfind(':');
   if (colon == std::string::npos || colon == 0) {
     throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
   }
   server::ServerConfig server_config;
   server_config.host = listen.substr(0, colon);
+  server_config.allowed_origins = cfg.allowed_origins;
   try {
     std::size_t used = 0;
     const int port = std::stoi(listen.substr(colon + 1), &used);
@@ -415,7 +417,8 @@ std::vector<Subcommand> run_commands() {
            "[--vision FILE] [--scene FILE] [--camera FILE] [--check]",
            "Start the controller (simulated robot by default): the real-time pipeline and the "
            "HTTP/WebSocket API with the status page. Listens on --listen, else "
-           "$NEEDLEPICK_LISTEN, else the system file's listen. Prints one JSON line with the URL (token in "
+           "$NEEDLEPICK_LISTEN, else the system file's listen. Prints one JSON line with the URL "
+           "(token in "
            "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0. --check only "
            "loads every configuration and calibration file a run would (--scene and --camera: the "
            "simulated scene and endoscope) and exits.",

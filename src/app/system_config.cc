@@ -63,6 +63,41 @@ CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::p
   return c;
 }
 
+std::string origin_problem(const std::string& origin) {
+  // A serialised origin (RFC 6454 §6.2), as a browser sends it in `Origin`: the server compares
+  // exactly, so anything else would never match (or would match more than meant).
+  const std::size_t sep = origin.find("://");
+  if (sep == std::string::npos) return "is not an origin: expected scheme://host[:port]";
+  const std::string scheme = origin.substr(0, sep);
+  if (scheme != "http" && scheme != "https") return "must start with http:// or https://";
+  const std::string rest = origin.substr(sep + 3);
+  if (rest.empty()) return "has no host";
+  if (rest.find('/') != std::string::npos) {
+    return "must not have a path or a trailing '/' (browsers send none)";
+  }
+  if (rest.find('*') != std::string::npos) return "must be exact: no wildcards";
+  for (const char c : rest) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '.' || c == '-' ||
+                    c == ':' || c == '[' || c == ']';
+    if (!ok) {
+      return (c >= 'A' && c <= 'Z') ? "must be in lower case (browsers send it so)"
+                                    : std::string("has a character no origin has: '") + c + "'";
+    }
+  }
+  const std::size_t colon = rest.rfind(':');
+  const std::size_t bracket = rest.rfind(']');
+  if (colon != std::string::npos && (bracket == std::string::npos || colon > bracket)) {
+    const std::string port = rest.substr(colon + 1);
+    if (colon == 0) return "has no host";
+    if (port.empty() || port.size() > 5 ||
+        port.find_first_not_of("0123456789") != std::string::npos || std::stoi(port) < 1 ||
+        std::stoi(port) > 65535) {
+      return "has a port that is not 1..65535";
+    }
+  }
+  return "";
+}
+
 SystemConfig load_system_config(const std::filesystem::path& path) {
   return parse_system_config(load_json_file(path), path);
 }
@@ -109,6 +144,14 @@ SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesyste
   camera.finish();
   ConfigReader server = root.optional_object("server");
   cfg.listen = server.string("listen", "127.0.0.1:8080");
+  cfg.allowed_origins = server.strings("allowed_origins", {});
+  for (std::size_t i = 0; i < cfg.allowed_origins.size(); ++i) {
+    if (const std::string problem = origin_problem(cfg.allowed_origins[i]); !problem.empty()) {
+      throw ConfigError(server.file(),
+                        server.pointer_of("allowed_origins") + "/" + std::to_string(i),
+                        "'" + cfg.allowed_origins[i] + "' " + problem);
+    }
+  }
   server.finish();
   ConfigReader pipeline = root.optional_object("pipeline");
   cfg.control_fifo_priority =

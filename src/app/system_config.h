@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "core/config.h"
 #include "robot_io/robot_io_config.h"
@@ -60,6 +61,9 @@ struct SystemConfig {
   CameraConfig camera;
   /// Address the API serves on. Default 127.0.0.1:8080.
   std::string listen = "127.0.0.1:8080";
+  /// Browser origins allowed besides the server's own ("server/allowed_origins"), exactly as a
+  /// browser sends them (e.g. "https://app.foxglove.dev"). Default: none.
+  std::vector<std::string> allowed_origins;
   /// Real-time settings of the 1 kHz control thread ("pipeline"): SCHED_FIFO priority (0 keeps
   /// the default scheduler; default 80), CPU to pin it to (-1: none), mlockall. Refused settings
   /// fall back with a warning (unprivileged users, containers).
@@ -72,6 +76,8 @@ SystemConfig load_system_config(const std::filesystem::path& path);
 /// The "camera" section; relative files resolve against `dir`. Throws ConfigError naming the
 /// field.
 CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::path& dir);
+/// What is wrong with `origin` as an entry of `server.allowed_origins` ("" when nothing is).
+std::string origin_problem(const std::string& origin);
 /// Same, from the parsed document of the file at `path` (relative paths resolve against its
 /// directory, and the files named must exist). Throws ConfigError.
 SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesystem::path& path);

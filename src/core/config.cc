@@ -197,6 +197,24 @@ std::vector<double> ConfigReader::numbers(std::string_view key, std::size_t coun
   return out;
 }
 
+std::vector<std::string> ConfigReader::strings(std::string_view key,
+                                               std::vector<std::string> fallback) {
+  if (!has(key)) return fallback;
+  const nlohmann::json& j = at(key);
+  if (!j.is_array()) fail(key, "expected an array of strings, got " + type_name(j));
+  std::vector<std::string> out;
+  out.reserve(j.size());
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    const nlohmann::json& e = j[i];
+    if (!e.is_string()) {
+      throw ConfigError(file_, pointer_of(key) + "/" + std::to_string(i),
+                        "expected a string, got " + type_name(e));
+    }
+    out.push_back(e.get<std::string>());
+  }
+  return out;
+}
+
 ConfigReader ConfigReader::object(std::string_view key) {
   const nlohmann::json& j = at(key);
   if (!j.is_object()) fail(key, "expected an object, got " + type_name(j));

@@ -62,6 +62,8 @@ class ConfigReader {
                      std::optional<std::string> fallback = std::nullopt);
   /// An array of exactly `count` finite numbers (any count when `count` is 0).
   std::vector<double> numbers(std::string_view key, std::size_t count = 0);
+  /// An array of strings; `fallback` when the key is absent.
+  std::vector<std::string> strings(std::string_view key, std::vector<std::string> fallback);
   template <std::size_t N>
   std::array<double, N> fixed_numbers(std::string_view key) {
     const std::vector<double> v = numbers(key, N);

@@ -31,8 +31,10 @@ import hashlib
 import http.client
 import json
 import os
+import pathlib
 import secrets
 import select
+import shutil
 import signal
 import socket
 import statistics
@@ -891,6 +893,9 @@ async def check_http_rpc_errors(ctx: Context) -> None:
     note("error codes: -32001 (no/wrong token), -32700, -32600 (batch, bad envelope), -32601, -32602")
 
 
+ALLOWED_ORIGIN = "https://app.foxglove.dev"
+
+
 async def check_host_and_origin(ctx: Context) -> None:
     port = ctx.port
     req = lambda *a, **k: asyncio.to_thread(http_request, port, *a, **k)  # noqa: E731
@@ -910,6 +915,21 @@ async def check_host_and_origin(ctx: Context) -> None:
     status, body = await req("POST", "/api/rpc", status_body, headers={"Origin": f"http://127.0.0.1:{port}"})
     expect(status == 200 and b'"result"' in body,
            f"POST /api/rpc with same-origin Origin: HTTP {status} {body[:200]!r}")
+    # server.allowed_origins: exactly that origin passes; the token rule for motion is unchanged.
+    status, body = await req("POST", "/api/rpc", status_body, headers={"Origin": ALLOWED_ORIGIN})
+    expect(status == 200 and b'"result"' in body,
+           f"POST /api/rpc with the allowed Origin {ALLOWED_ORIGIN}: HTTP {status} {body[:200]!r}")
+    grasp_body = '{"jsonrpc":"2.0","id":2,"method":"start_grasp","params":{}}'
+    status, body = await req("POST", "/api/rpc", grasp_body, headers={"Origin": ALLOWED_ORIGIN})
+    expect(status == 401 or b'"error"' in body,
+           f"start_grasp from the allowed Origin without a token: HTTP {status} {body[:200]!r}")
+    for near in (ALLOWED_ORIGIN + ".evil.example", ALLOWED_ORIGIN + ":443", "http://app.foxglove.dev",
+                 ALLOWED_ORIGIN.upper()):
+        status, _ = await req("POST", "/api/rpc", status_body, headers={"Origin": near})
+        expect(status == 403, f"POST /api/rpc with Origin {near}: HTTP {status}, expected 403")
+    ws = await websockets.connect(ctx.server.root_ws_url, origin=ALLOWED_ORIGIN,
+                                  subprotocols=["foxglove.websocket.v1"], open_timeout=10)
+    await ws.close()
 
     # WebSocket upgrades.
     try:
@@ -936,7 +956,7 @@ async def check_host_and_origin(ctx: Context) -> None:
         expect_result(await c.call("status"), "status over a same-origin WebSocket")
     finally:
         await c.close()
-    note("forged Host → 403 (HTTP and upgrade); foreign Origin → 403 (POST, /ws, Foxglove); same origin OK")
+    note("forged Host → 403 (HTTP and upgrade); foreign Origin → 403 (POST, /ws, Foxglove); same origin and the allowed one OK")
 
 
 async def check_ws_auth_and_control(ctx: Context) -> None:
@@ -1546,7 +1566,16 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=240.0, help="hard overall limit, s")
     args = ap.parse_args()
 
-    server = ServerProcess(os.path.abspath(args.binary))
+    # The shipped configuration, copied, with one allowed origin (the Foxglove web app's) so
+    # that the Origin checks below see an allowed foreign origin pass and every other refused.
+    config_copy = tempfile.TemporaryDirectory(prefix="needlepick_api_config_")
+    shutil.copytree(pathlib.Path(__file__).resolve().parents[2] / "config",
+                    pathlib.Path(config_copy.name) / "config")
+    system_file = pathlib.Path(config_copy.name) / "config" / "system.sim.json"
+    system = json.loads(system_file.read_text())
+    system.setdefault("server", {})["allowed_origins"] = [ALLOWED_ORIGIN]
+    system_file.write_text(json.dumps(system, indent=2))
+    server = ServerProcess(os.path.abspath(args.binary), extra_args=("--config", str(system_file)))
     started = time.monotonic()
 
     def hard_timeout() -> None:

@@ -116,3 +116,47 @@ TEST_CASE("system config: the camera section", "[app][config]") {
     CHECK(field({{"sim", {{"renderer", "nope.json"}}}}) == "/camera/sim/renderer");
   }
 }
+
+TEST_CASE("system config: server.allowed_origins are exact browser origins", "[app][config]") {
+  SECTION("absent: none") { CHECK(parse_system_config(shipped(), kPath).allowed_origins.empty()); }
+  SECTION("origins as browsers send them load") {
+    nlohmann::json doc = shipped();
+    doc["server"]["allowed_origins"] = {"https://app.foxglove.dev", "http://localhost:5173",
+                                        "http://[::1]:8080", "http://10.0.0.7:3000"};
+    CHECK(parse_system_config(doc, kPath).allowed_origins ==
+          std::vector<std::string>{"https://app.foxglove.dev", "http://localhost:5173",
+                                   "http://[::1]:8080", "http://10.0.0.7:3000"});
+  }
+  SECTION("anything a browser never sends names the entry") {
+    const auto field = [](const nlohmann::json& origins) {
+      nlohmann::json doc = shipped();
+      doc["server"]["allowed_origins"] = origins;
+      return field_of_error(doc);
+    };
+    CHECK(field("https://app.foxglove.dev") == "/server/allowed_origins");
+    CHECK(field({"https://app.foxglove.dev", 7}) == "/server/allowed_origins/1");
+    CHECK(field({"https://app.foxglove.dev/"}) == "/server/allowed_origins/0");
+    CHECK(field({"https://app.foxglove.dev/panel"}) == "/server/allowed_origins/0");
+    CHECK(field({"https://*.foxglove.dev"}) == "/server/allowed_origins/0");
+    CHECK(field({"*"}) == "/server/allowed_origins/0");
+    CHECK(field({"null"}) == "/server/allowed_origins/0");
+    CHECK(field({"app.foxglove.dev"}) == "/server/allowed_origins/0");
+    CHECK(field({"ws://app.foxglove.dev"}) == "/server/allowed_origins/0");
+    CHECK(field({"https://App.Foxglove.dev"}) == "/server/allowed_origins/0");
+    CHECK(field({"http://localhost:0"}) == "/server/allowed_origins/0");
+    CHECK(field({"http://localhost:65536"}) == "/server/allowed_origins/0");
+    CHECK(field({"http://localhost:"}) == "/server/allowed_origins/0");
+    CHECK(field({"https://"}) == "/server/allowed_origins/0");
+  }
+  SECTION("the message says what is wrong") {
+    nlohmann::json doc = shipped();
+    doc["server"]["allowed_origins"] = {"https://app.foxglove.dev/"};
+    try {
+      (void)parse_system_config(doc, kPath);
+      FAIL("accepted a trailing slash");
+    } catch (const ConfigError& e) {
+      CHECK_THAT(e.what(), Catch::Contains("trailing '/'"));
+      CHECK_THAT(e.what(), Catch::Contains("https://app.foxglove.dev/"));
+    }
+  }
+}
