@@ -63,10 +63,17 @@ add_subdirectory(src/server)
 add_subdirectory(src/app)
 
 if(NEEDLEPICK_BUILD_TESTS)
-  enable_testing()
-  find_package(Catch2 2.13 REQUIRED)
-  include(Catch)
-  add_subdirectory(tests)
+  # `scripts/run` installs only what builds the executables (scripts/setup --build-only); the
+  # tests come with the full set-up that scripts/test runs (CTest's --no-tests=error there fails
+  # a run that built none).
+  find_package(Catch2 2.13 QUIET)
+  if(Catch2_FOUND)
+    enable_testing()
+    include(Catch)
+    add_subdirectory(tests)
+  else()
+    message(WARNING "Catch2 2.13 not found: the tests are not built (scripts/setup installs it)")
+  endif()
 endif()
 
 # `cmake --build build --target format-check` fails on any file clang-format would change;
