@@ -17,6 +17,8 @@ ARG EXTRA_CA_CERTS=""
 ENV DEBIAN_FRONTEND=noninteractive
 # Debian's Node.js takes extra CAs from this file (its own bundle does not hold the proxy's).
 ENV NODE_EXTRA_CA_CERTS=/etc/ssl/certs/ca-certificates.crt
+# A one-shot build: a compiler cache would only grow the layer.
+ENV CCACHE_DISABLE=1
 WORKDIR /src
 # Only what builds needlepick and firmware_sim (no test tools), and the status page's npm
 # packages: copy just the set-up and the package files first so that this layer caches.
