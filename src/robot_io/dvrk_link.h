@@ -56,7 +56,8 @@ struct DvrkProtocolCounters {
   std::uint64_t socket_errors = 0;
   /// Commands dropped because the streamer's address was not known yet.
   std::uint64_t no_destination = 0;
-  /// Commands dropped because the queue to the I/O thread was full.
+  /// Posts refused because the queue to the I/O thread was full (DvrkRobotIo keeps the command
+  /// and posts it, or a newer one, on a later tick).
   std::uint64_t queue_full = 0;
   /// Valid datagrams from the system streamer (its heartbeat read command).
   std::uint64_t system_received = 0;

@@ -431,6 +431,10 @@ struct InProcessDvrk {
     client_cfg.arm_listen = "127.0.0.1:0";
     client_cfg.system_listen = upstream_example ? "" : "127.0.0.1:0";
     client_cfg.servo_rate_hz = 100.0;  // matched to the streamer period: one per period
+    // Both loops run on the test's clock, a tick per loop turn, while the client's I/O thread
+    // runs in real time: an I/O thread late by some milliseconds (sanitizers, a loaded machine;
+    // seen in CI under ASan) must not look like a silent arm here. Staleness has its own tests.
+    client_cfg.stale_after = std::chrono::seconds(1);
     client = std::make_unique<DvrkRobotIo>(client_cfg);
     REQUIRE(client->configure().is_ok());
     REQUIRE(client->activate().is_ok());
