@@ -198,11 +198,16 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
-  const std::string listen =
-      args.optional("listen").value_or(listen_from_env().value_or(cfg.listen));
+  // Where the address came from, so that a bad one is named where the user wrote it.
+  const std::optional<std::string> listen_arg = args.optional("listen");
+  const std::optional<std::string> listen_env = listen_from_env();
+  const std::string listen = listen_arg.value_or(listen_env.value_or(cfg.listen));
+  const std::string listen_from = listen_arg   ? "--listen"
+                                  : listen_env ? "NEEDLEPICK_LISTEN"
+                                               : "server.listen of " + config_path.string();
   const std::size_t colon = listen.rfind(':');
   if (colon == std::string::npos || colon == 0) {
-    throw usage_error("--listen must be HOST:PORT, got '" + listen + "'");
+    throw usage_error(listen_from + " must be HOST:PORT, got '" + listen + "'");
   }
   server::ServerConfig server_config;
   server_config.host = listen.substr(0, colon);
@@ -213,7 +218,8 @@ nlohmann::json run(const std::vector<std::string>& raw) {
     if (used != listen.size() - colon - 1 || port < 0 || port > 65535) throw std::out_of_range("");
     server_config.port = static_cast<std::uint16_t>(port);
   } catch (const std::exception&) {
-    throw usage_error("--listen port must be 0..65535, got '" + listen.substr(colon + 1) + "'");
+    throw usage_error(listen_from + " port must be 0..65535, got '" + listen.substr(colon + 1) +
+                      "'");
   }
 
   RunFiles files;

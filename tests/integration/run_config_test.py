@@ -317,12 +317,18 @@ def main() -> int:
                            env=dict(os.environ, NEEDLEPICK_LISTEN="127.0.0.1:1"),
                            stdin=subprocess.DEVNULL, capture_output=True, text=True,
                            timeout=args.timeout)
+        bad = subprocess.run([binary, "run", "--check", "--config", str(root / SYSTEM)],
+                             env=dict(os.environ, NEEDLEPICK_LISTEN="127.0.0.1"),
+                             stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                             timeout=args.timeout)
         ok = (listens == ["127.0.0.1:18123", "127.0.0.1:18124"] and h.returncode == 1
-              and "127.0.0.1:1" in h.stdout)
+              and "127.0.0.1:1" in h.stdout and bad.returncode != 0
+              and "NEEDLEPICK_LISTEN must be HOST:PORT" in bad.stdout)
         print(f"[{'  OK  ' if ok else ' FAIL '}] listen: --listen, else $NEEDLEPICK_LISTEN "
               "(run and health)", flush=True)
         print(f"         run --check listens {listens}; health exit {h.returncode}: "
-              f"{h.stdout.strip()[:200]}", flush=True)
+              f"{h.stdout.strip()[:200]}; a bad NEEDLEPICK_LISTEN: {bad.stdout.strip()[:200]}",
+              flush=True)
         if not ok:
             failed.append("listen from the environment")
         for i, case in enumerate(CASES):
