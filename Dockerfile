@@ -35,12 +35,11 @@ RUN dpkg-query -W -f='${Package}\n' > /base-packages \
        fi \
     && scripts/setup --build-only
 COPY . .
-# The code the whole test suite runs on (scripts/build's RelWithDebInfo, -O2) without its debug
-# information (-g never changes the code GCC generates), warnings as errors, only the two
-# executables. Then the shared libraries they load that the base image lacks, and their
-# packages' copyright files (scripts/runtime-libs; the sizes go to build/runtime/packages).
-RUN NEEDLEPICK_TARGETS="needlepick firmware_sim" scripts/build -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-      "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O2 -DNDEBUG" \
+# The code the whole test suite runs on in CI (scripts/build: -O2, assertions off, warnings as
+# errors), only the two executables. Then the shared libraries they load that the base image
+# lacks, and their packages' copyright files (scripts/runtime-libs; the sizes go to
+# build/runtime/packages).
+RUN NEEDLEPICK_TARGETS="needlepick firmware_sim" scripts/build \
       -DNEEDLEPICK_BUILD_TESTS=OFF -DNEEDLEPICK_BUILD_PERF=OFF \
     && strip build/bin/needlepick build/bin/firmware_sim \
     && mkdir -p build/runtime \

@@ -40,12 +40,6 @@ Pose make_pose(const Rotation& R, const Vector3& p) {
   return X;
 }
 
-Rotation rotation_exp(const Vector3& rv) {
-  const double angle = rv.norm();
-  if (angle < 1e-15) return Rotation::Identity();
-  return Eigen::AngleAxisd(angle, rv / angle).toRotationMatrix();
-}
-
 }  // namespace
 
 double min_jerk(double tau) {

@@ -1,5 +1,6 @@
 # Catch2 v2 (Debian package) through CTest. One executable per module, mirroring src/.
 add_library(needlepick_catch_main STATIC catch_main.cc)
+target_compile_options(needlepick_catch_main PRIVATE ${NEEDLEPICK_TEST_SANITIZE_OPTIONS})
 
 # Everything the TSan stage runs: the tests labelled "threaded".
 add_custom_target(needlepick_threaded_tests)
@@ -18,6 +19,7 @@ function(needlepick_add_test)
     NEEDLEPICK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
     NEEDLEPICK_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   needlepick_target(${T_NAME})
+  target_compile_options(${T_NAME} PRIVATE ${NEEDLEPICK_TEST_SANITIZE_OPTIONS})
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   # --warn NoTests: a test spec that matches no test case fails instead of passing empty.
   if(T_SERIAL)

@@ -49,6 +49,12 @@ Vector3 rotation_log(const Rotation& R) {
   return aa.axis() * aa.angle();
 }
 
+Rotation rotation_exp(const Vector3& w) {
+  const double angle = w.norm();
+  if (angle < 1e-15) return Rotation::Identity();
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
 double wrap_angle(double angle_rad) {
   const double two_pi = 2.0 * std::numbers::pi;
   double a = std::fmod(angle_rad + std::numbers::pi, two_pi);

@@ -36,6 +36,9 @@ double rotation_angle_between(const Rotation& R_a, const Rotation& R_b);
 /// Rotation vector (axis * angle, rad) of R, robust near 0 and pi.
 Vector3 rotation_log(const Rotation& R);
 
+/// The rotation of rotation vector `w` (axis * angle, rad): the inverse of rotation_log.
+Rotation rotation_exp(const Vector3& w);
+
 /// Wraps an angle to (-pi, pi].
 double wrap_angle(double angle_rad);
 

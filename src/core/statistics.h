@@ -8,15 +8,20 @@
 
 namespace needlepick {
 
-/// The q-quantile by linear interpolation between closest ranks (numpy's default), on a sorted
-/// copy. NaN without samples.
-inline double percentile(std::vector<double> v, double q) {
+/// The q-quantile by linear interpolation between closest ranks (numpy's default) of samples
+/// already sorted ascending. NaN without samples.
+inline double percentile_of_sorted(const std::vector<double>& v, double q) {
   if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
   const double pos = q * static_cast<double>(v.size() - 1);
   const auto lo = static_cast<std::size_t>(std::floor(pos));
   const std::size_t hi = std::min(lo + 1, v.size() - 1);
   return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
+}
+
+/// The q-quantile as percentile_of_sorted, on a sorted copy. NaN without samples.
+inline double percentile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  return percentile_of_sorted(v, q);
 }
 
 /// Arithmetic mean; NaN without samples.

@@ -13,6 +13,8 @@
 #include <system_error>
 #include <vector>
 
+#include "core/statistics.h"
+
 namespace needlepick::evaluation {
 namespace {
 
@@ -104,21 +106,12 @@ std::string string_at(const json& value, const char* key) {
 const json& trials_of(const Mode& mode) { return (*mode.results)["trial_results"]; }
 
 // ---------------------------------------------------------------------------------------------
-// Statistics (same definitions as `bench tracking`: numpy's default percentile).
+// Statistics: core/statistics.h's (numpy's default percentile, as `bench tracking`).
 
-/// Linear interpolation between closest ranks, on a sorted, non-empty `v`.
-double percentile_sorted(const std::vector<double>& v, double q) {
-  const double pos = q * static_cast<double>(v.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const std::size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
-}
-
-std::optional<double> mean_of(const std::vector<double>& v) {
+/// The mean, or nothing without samples (printed as no data rather than "nan").
+std::optional<double> mean_if_any(const std::vector<double>& v) {
   if (v.empty()) return std::nullopt;
-  double sum = 0.0;
-  for (double x : v) sum += x;
-  return sum / static_cast<double>(v.size());
+  return mean_of(v);
 }
 
 /// The five numbers of a box plot, plus the mean and sample count (0 when taken from the
@@ -133,9 +126,9 @@ std::optional<BoxStats> box_of_samples(std::vector<double> v) {
   if (v.empty()) return std::nullopt;
   std::sort(v.begin(), v.end());
   return BoxStats{v.front(),
-                  percentile_sorted(v, 0.25),
-                  percentile_sorted(v, 0.5),
-                  percentile_sorted(v, 0.75),
+                  percentile_of_sorted(v, 0.25),
+                  percentile_of_sorted(v, 0.5),
+                  percentile_of_sorted(v, 0.75),
                   v.back(),
                   mean_of(v),
                   v.size()};
@@ -371,7 +364,7 @@ void table_one(std::ostringstream& md, const Mode& mode) {
     if (error) errors.push_back(*error);
     md_row(md, {std::to_string(i + 1), xyz(t, "ideal_W_mm"), xyz(t, "reached_W_mm"), fixed(error)});
   }
-  md_row(md, {"mean", "", "", fixed(mean_of(errors))});
+  md_row(md, {"mean", "", "", fixed(mean_if_any(errors))});
 }
 
 void trial_table(std::ostringstream& md, const Mode& mode) {

@@ -70,6 +70,26 @@ nlohmann::json foxglove_time(std::uint64_t ns) {
   return {{"sec", ns / 1000000000ULL}, {"nsec", ns % 1000000000ULL}};
 }
 
+nlohmann::json pose_json(const Pose& X) {
+  const Eigen::Quaterniond q(X.linear());
+  return {{"position",
+           {{"x", X.translation().x()}, {"y", X.translation().y()}, {"z", X.translation().z()}}},
+          {"orientation", {{"x", q.x()}, {"y", q.y()}, {"z", q.z()}, {"w", q.w()}}}};
+}
+
+nlohmann::json transform_json(std::uint64_t ns, const char* parent, const char* child,
+                              const Pose& X) {
+  const nlohmann::json p = pose_json(X);
+  return {{"timestamp", foxglove_time(ns)},
+          {"parent_frame_id", parent},
+          {"child_frame_id", child},
+          {"translation", p["position"]},
+          {"rotation", p["orientation"]}};
+}
+
+}  // namespace
+
+// Outside the anonymous namespace: Session (which the server's Impl names) holds them.
 /// Token bucket.
 struct RateLimiter {
   double rate = 20.0;
@@ -91,25 +111,6 @@ struct Outgoing {
   bool binary = false;
   bool telemetry = false;
 };
-
-nlohmann::json pose_json(const Pose& X) {
-  const Eigen::Quaterniond q(X.linear());
-  return {{"position",
-           {{"x", X.translation().x()}, {"y", X.translation().y()}, {"z", X.translation().z()}}},
-          {"orientation", {{"x", q.x()}, {"y", q.y()}, {"z", q.z()}, {"w", q.w()}}}};
-}
-
-nlohmann::json transform_json(std::uint64_t ns, const char* parent, const char* child,
-                              const Pose& X) {
-  const nlohmann::json p = pose_json(X);
-  return {{"timestamp", foxglove_time(ns)},
-          {"parent_frame_id", parent},
-          {"child_frame_id", child},
-          {"translation", p["position"]},
-          {"rotation", p["orientation"]}};
-}
-
-}  // namespace
 
 class Session;
 

@@ -19,12 +19,6 @@ constexpr int kMaxResiduals = static_cast<int>(kMarkerCount) * 2 * 3 + 2 * kMaxW
 using Residuals = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxResiduals, 1>;
 using Jacobian = Eigen::Matrix<double, Eigen::Dynamic, 6, 0, kMaxResiduals, 6>;
 
-Rotation rotation_exp(const Vector3& w) {
-  const double angle = w.norm();
-  if (angle < 1e-15) return Rotation::Identity();
-  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-}
-
 Pose perturbed(const Pose& X, const Vector6& xi) {
   Pose out = Pose::Identity();
   out.linear() = X.linear() * rotation_exp(xi.tail<3>());

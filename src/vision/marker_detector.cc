@@ -6,12 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/field_check.h"
+
 namespace needlepick {
 namespace {
-
-void require(bool ok, const char* field, const char* problem) {
-  if (!ok) throw std::invalid_argument(std::string("marker detector: ") + field + ": " + problem);
-}
 
 // Rounds of growing a window around blobs its edge cuts, and the least margin per round.
 constexpr int kMaxGrowRounds = 3;
@@ -25,6 +23,7 @@ constexpr int kIsolatedBorder = cv::BORDER_CONSTANT | cv::BORDER_ISOLATED;
 }  // namespace
 
 MarkerDetector::MarkerDetector(const MarkerDetectorConfig& config) : config_(config) {
+  const FieldCheck require("marker detector");
   require(config.hue_min_deg >= 0.0 && config.hue_max_deg <= 360.0 &&
               config.hue_min_deg < config.hue_max_deg,
           "hue_min_deg/hue_max_deg", "need 0 <= min < max <= 360");

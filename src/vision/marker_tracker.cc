@@ -5,6 +5,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include "core/field_check.h"
+
 namespace needlepick {
 namespace {
 
@@ -20,10 +22,6 @@ constexpr double kConfidentGreenness = 0.25;
 constexpr std::array<std::array<std::size_t, 3>, 6> kPermutations = {
     {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
 
-void require(bool ok, const char* field, const char* problem) {
-  if (!ok) throw std::invalid_argument(std::string("marker tracker: ") + field + ": " + problem);
-}
-
 double gaussian_score(double x, double scale) { return std::exp(-0.5 * (x / scale) * (x / scale)); }
 
 }  // namespace
@@ -38,6 +36,7 @@ MarkerTracker::MarkerTracker(const StereoRig& rig, const NeedleModel& model,
       config_(config),
       detector_(detector_config),
       measurement_(2, 1, CV_64F) {
+  const FieldCheck require("marker tracker");
   require(config.initialisation == "automatic" || config.initialisation == "manual",
           "initialisation", "must be automatic or manual");
   require(config.window_margin_px >= 0.0, "window_margin_px", "must be >= 0");

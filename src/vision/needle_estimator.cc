@@ -15,12 +15,6 @@ constexpr double kPartialRateDecay = 0.5;
 /// Wire points (both eyes) that, with one stereo marker, make a frame count as constrained.
 constexpr std::size_t kConstrainingWirePoints = 6;
 
-Rotation rotation_exp(const Vector3& w) {
-  const double angle = w.norm();
-  if (angle < 1e-15) return Rotation::Identity();
-  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-}
-
 Eigen::Matrix3d skew(const Vector3& v) {
   Eigen::Matrix3d S;
   S << 0.0, -v.z(), v.y(), v.z(), 0.0, -v.x(), -v.y(), v.x(), 0.0;

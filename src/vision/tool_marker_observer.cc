@@ -6,12 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/field_check.h"
+
 namespace needlepick {
 namespace {
-
-void require(bool ok, const char* field, const char* problem) {
-  if (!ok) throw std::invalid_argument(std::string("tool marker: ") + field + ": " + problem);
-}
 
 // The search window around `centre`, clipped to `image`; empty when it misses the image. Clips
 // in double first so that a wild projection never overflows the int conversion.
@@ -31,6 +29,7 @@ cv::Rect search_window(const cv::Point2d& centre, double half_px, cv::Size image
 }  // namespace
 
 void validate(const ToolMarkerConfig& config) {
+  const FieldCheck require("tool marker");
   require(config.hue_min_deg >= 0.0 && config.hue_max_deg <= 360.0 &&
               config.hue_min_deg < config.hue_max_deg,
           "hue_min_deg/hue_max_deg", "need 0 <= min < max <= 360");

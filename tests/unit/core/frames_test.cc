@@ -45,6 +45,23 @@ TEST_CASE("Rotation log and angle between, near 0 and pi", "[core][frames][prope
   CHECK(rotation_angle_between(Rotation::Identity(), R) == Approx(angle).margin(1e-7));
 }
 
+TEST_CASE("Rotation exp is Rodrigues' formula and inverts the log", "[core][frames][property]") {
+  std::mt19937_64 rng(GENERATE(range(1, 30)));
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Vector3 axis = Vector3(u(rng), u(rng), u(rng)).normalized();
+  const double angle = GENERATE(0.0, 1e-9, 0.3, 2.0, std::numbers::pi - 1e-7);
+  const Vector3 w = angle * axis;
+  // Rodrigues' formula written out: I + sin(t) K + (1 - cos(t)) K^2, K the axis' cross matrix.
+  Eigen::Matrix3d K;
+  K << 0.0, -axis.z(), axis.y(), axis.z(), 0.0, -axis.x(), -axis.y(), axis.x(), 0.0;
+  const Rotation expected =
+      Rotation::Identity() + std::sin(angle) * K + (1.0 - std::cos(angle)) * K * K;
+  const Rotation R = rotation_exp(w);
+  CHECK(R.isApprox(expected, 1e-12));
+  CHECK(is_rotation(R));
+  if (angle > 0.0) CHECK(rotation_exp(rotation_log(R)).isApprox(R, 1e-9));
+}
+
 TEST_CASE("Angle wrapping", "[core][frames]") {
   CHECK(wrap_angle(3.0 * std::numbers::pi) == Approx(std::numbers::pi));
   CHECK(wrap_angle(-std::numbers::pi) == Approx(std::numbers::pi));

@@ -9,10 +9,9 @@
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
+using needlepick::firmware_sim::testing::kDeg;
 
 namespace {
-
-constexpr double kDeg = std::numbers::pi / 180.0;
 
 GraspReport held_at(double s, const Vector3& n_T) {
   GraspReport r;

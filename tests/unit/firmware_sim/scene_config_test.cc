@@ -6,12 +6,13 @@
 #include <numbers>
 #include <string>
 
+#include "scene_test_support.h"
+
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
+using needlepick::firmware_sim::testing::kDeg;
 
 namespace {
-
-constexpr double kDeg = std::numbers::pi / 180.0;
 
 // Parses `body` (the members of a scene file after the header) and returns the JSON pointer of
 // the field the ConfigError names, or "<no error>".

@@ -2,12 +2,15 @@
 #pragma once
 
 #include <cmath>
+#include <numbers>
 #include <random>
 
 #include "core/frames.h"
 #include "firmware_sim/needle.h"
 
 namespace needlepick::firmware_sim::testing {
+
+inline constexpr double kDeg = std::numbers::pi / 180.0;
 
 /// X_TN for jaws that hold the wire square at arc length s: the wire point at (0, 0, -depth) in T,
 /// the tangent along x_T, the inward normal along y_T and the needle normal along z_T, then the
