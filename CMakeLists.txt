@@ -66,6 +66,7 @@ if(NEEDLEPICK_FUZZ)
 endif()
 
 add_subdirectory(src/core)
+add_subdirectory(src/record)
 add_subdirectory(src/kinematics)
 add_subdirectory(src/vision)
 add_subdirectory(src/calibration)

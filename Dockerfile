@@ -56,7 +56,8 @@ COPY --from=build /src/build/runtime/packages /usr/share/doc/needlepick/runtime-
 # The binaries find config/ and web/ at the source path they were built with (/src).
 COPY --from=build /src/build/bin/needlepick /src/build/bin/firmware_sim /src/build/bin/
 COPY --from=build /src/config /src/config
-COPY --from=build /src/web/index.html /src/web/app.js /src/web/style.css /src/web/
+COPY --from=build /src/web/index.html /src/web/app.js /src/web/style.css /src/web/foxglove_layout.json \
+     /src/web/
 COPY --from=build /src/web/node_modules/three /src/web/node_modules/three
 COPY --from=build /src/web/node_modules/uplot /src/web/node_modules/uplot
 RUN echo /usr/local/lib/needlepick > /etc/ld.so.conf.d/needlepick.conf && ldconfig \

@@ -193,8 +193,8 @@ std::optional<std::string> listen_from_env() {
 }
 
 nlohmann::json run(const std::vector<std::string>& raw) {
-  const Arguments args(raw, {"config", "listen", "token", "task", "vision", "scene", "camera"},
-                       {"check"});
+  const Arguments args(
+      raw, {"config", "listen", "token", "task", "vision", "scene", "camera", "record"}, {"check"});
   const std::filesystem::path config_path =
       args.optional("config").value_or(default_system_config_path().string());
   const SystemConfig cfg = load_system_config(config_path);
@@ -265,6 +265,16 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   server_config.token = token;
   server_config.web_root = std::filesystem::path(NEEDLEPICK_WEB_DIR);
   server_config.camera_source = cfg.camera.source;
+  // The recording opens before anything starts: a path that cannot be written ends the run.
+  std::unique_ptr<pipeline::McapRecorder> recorder;
+  if (const std::optional<std::string> path = args.optional("record")) {
+    const std::vector<pipeline::RecordChannel> channels = server::recorded_channels();
+    Result<std::unique_ptr<pipeline::McapRecorder>> opened =
+        pipeline::McapRecorder::open(*path, channels);
+    if (!opened) throw CliError("io", "--record: " + opened.status().message(), 1);
+    recorder = std::move(opened).value();
+    server_config.recorder = recorder.get();
+  }
   server::Server server(server_config, runner);
   if (Status s = server.listen(); !s)
     throw CliError(std::string(status_slug(s.code())), s.message(), 1);
@@ -373,6 +383,14 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   runner.stop();
   std::error_code ec;
   std::filesystem::remove(token_file, ec);
+  if (recorder) {
+    // Finish the file (summary, index, footer) and say what it holds; a recording that failed
+    // on the way says why (the run itself went on).
+    const Status closed = recorder->close();
+    if (!closed) std::cerr << "needlepick: recording: " << closed.message() << "\n";
+    std::cout << nlohmann::json{{"recording", server::recording_json(*recorder)}}.dump()
+              << std::endl;
+  }
   return nlohmann::json(nlohmann::json::value_t::discarded);
 }
 
@@ -420,14 +438,15 @@ nlohmann::json health(const std::vector<std::string>& raw) {
 std::vector<Subcommand> run_commands() {
   return {{"run",
            "needlepick run [--config FILE] [--listen HOST:PORT] [--token TOKEN] [--task FILE] "
-           "[--vision FILE] [--scene FILE] [--camera FILE] [--check]",
+           "[--vision FILE] [--scene FILE] [--camera FILE] [--record FILE.mcap] [--check]",
            "Start the controller (simulated robot by default): the real-time pipeline and the "
            "HTTP/WebSocket API with the status page. Listens on --listen, else "
            "$NEEDLEPICK_LISTEN, else the system file's listen. Prints one JSON line with the URL "
            "(token in "
            "the fragment) once serving; SIGINT/SIGTERM hold the robot and exit 0. --check only "
            "loads every configuration and calibration file a run would (--scene and --camera: the "
-           "simulated scene and endoscope) and exits.",
+           "simulated scene and endoscope) and exits. --record writes the Foxglove channels to an "
+           "MCAP file (finished on exit; its contents in the last JSON line).",
            run},
           {"health", "needlepick health [--listen HOST:PORT] [--timeout MS]",
            "Checks that a controller answers GET /healthz (exit 0) — the container's "

@@ -12,6 +12,13 @@
 namespace needlepick::pipeline {
 namespace {
 
+/// An event's level from the state it leads to: a fault is an error, an abort a warning.
+const char* event_level(control::TaskState to) {
+  if (to == control::TaskState::kFault) return "error";
+  if (to == control::TaskState::kAborted) return "warning";
+  return "info";
+}
+
 template <std::size_t N>
 void copy_text(std::array<char, N>& out, const std::string& s) {
   const std::size_t n = std::min(s.size(), out.size() - 1);
@@ -401,6 +408,10 @@ void RealtimeRunner::estimation_loop() {
     snap.valid = true;
     snap.output = out;
     perception_for_server_.write(snap);
+    PerceivedSnapshot shown;
+    shown.frame = p.frame;  // the images are shared, not copied
+    shown.perception = snap;
+    perceived_for_server_.write(shown);
     perceived_.try_push(std::move(p));
     signal(perceived_signal_);
     timing.end(monotonic_now());
@@ -529,7 +540,7 @@ void RealtimeRunner::task_loop() {
       r.to = std::string(control::task_state_name(e.to));
       r.reason = e.reason;
       r.detail = e.detail;
-      r.level = "info";
+      r.level = event_level(e.to);
       emit(std::move(r));
     }
     if (task_.state() != last_state) {
@@ -539,6 +550,7 @@ void RealtimeRunner::task_loop() {
         RuntimeEvent r;
         r.stamp = now;
         r.type = "task_finished";
+        r.level = event_level(s);
         r.to = std::string(control::task_state_name(s));
         r.reason = ev.empty() ? "" : ev.back().reason;
         r.detail = s == control::TaskState::kDone ? "grasped"

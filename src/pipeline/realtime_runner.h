@@ -84,6 +84,13 @@ struct FrameSnapshot {
   cv::Mat left, right;
 };
 
+/// A frame with the perception made from it (estimation thread): an image, its overlays and the
+/// needle pose with one capture stamp, so that a viewer pairs them (Foxglove pairs by stamp).
+struct PerceivedSnapshot {
+  FrameSnapshot frame;
+  PerceptionSnapshot perception;
+};
+
 /// The camera as the pipeline saw it: the source's own counters (capture thread) and what the
 /// frame check and the stereo re-pairing refused (tracking thread). Trivially copyable.
 struct CameraSnapshot {
@@ -142,7 +149,8 @@ struct CommandReply {
 struct RuntimeEvent {
   Timestamp stamp{0};
   std::string type;  // "task_state", "task_finished", "log"
-  std::string from, to, reason, detail, level;
+  std::string from, to, reason, detail;
+  std::string level;  // "info", "warning" (to ABORTED) or "error" (to FAULT)
 };
 
 struct PipelineConfig {
@@ -201,6 +209,7 @@ class RealtimeRunner {
   const PerceptionSnapshot& perception() { return perception_for_server_.read(); }
   const TaskSnapshot& task() { return task_for_server_.read(); }
   const FrameSnapshot& frame() { return frame_for_server_.read(); }
+  const PerceivedSnapshot& perceived() { return perceived_for_server_.read(); }
   const CameraSnapshot& camera() { return camera_for_server_.read(); }
   const FrameChecksSnapshot& frame_checks() { return checks_for_server_.read(); }
   PipelineTiming timing();
@@ -283,6 +292,7 @@ class RealtimeRunner {
   LatestValue<PerceptionSnapshot> perception_for_server_;
   LatestValue<TaskSnapshot> task_for_server_;
   LatestValue<FrameSnapshot> frame_for_server_;
+  LatestValue<PerceivedSnapshot> perceived_for_server_;
   LatestValue<CameraSnapshot> camera_for_server_;
   LatestValue<FrameChecksSnapshot> checks_for_server_;
   std::array<std::unique_ptr<LatestValue<TimingStats>>, kThreadCount> timing_;

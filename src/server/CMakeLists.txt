@@ -1,5 +1,6 @@
 # server library (issue 7): HTTP + WebSocket (JSON-RPC and Foxglove) on one port, Boost.Beast.
 add_library(needlepick_server
+  foxglove_messages.cc
   foxglove_protocol.cc
   rpc.cc
   server.cc

@@ -11,21 +11,40 @@ namespace {
 
 using nlohmann::json;
 
-const FoxgloveChannel kChannels[] = {
-    {kFoxgloveImageChannel, "/camera/left/image", "foxglove.CompressedImage",
-     R"({"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"data":{"type":"string","contentEncoding":"base64"},"format":{"type":"string"}}})"},
-    {kFoxgloveAnnotationsChannel, "/camera/left/annotations", "foxglove.ImageAnnotations",
-     R"({"type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array"},"texts":{"type":"array"}}})"},
-    {3, "/tf", "foxglove.FrameTransforms",
-     R"({"type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object"},"rotation":{"type":"object"}}}}}})"},
-    {4, "/needle/pose", "foxglove.PoseInFrame",
-     R"({"type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}}}})"},
-    {kFoxgloveLogChannel, "/log", "foxglove.Log",
-     R"({"type":"object","properties":{"timestamp":{"type":"object"},"level":{"type":"integer"},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer"}}})"},
-    {6, "/robot", "needlepick.RobotState", R"({"type":"object"})"},
-    {7, "/task", "needlepick.Task", R"({"type":"object"})"},
-    {8, "/needle", "needlepick.Needle", R"({"type":"object"})"},
-    {9, "/timing", "needlepick.Timing", R"({"type":"object"})"},
+constexpr const char* kImageSchema =
+    R"({"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"data":{"type":"string","contentEncoding":"base64"},"format":{"type":"string"}}})";
+constexpr const char* kPoseInFrameSchema =
+    R"({"type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}}}})";
+constexpr const char* kCalibrationSchema =
+    R"({"type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"width":{"type":"integer","minimum":0},"height":{"type":"integer","minimum":0},"distortion_model":{"type":"string"},"D":{"type":"array","items":{"type":"number"}},"K":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"R":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"P":{"type":"array","items":{"type":"number"},"minItems":12,"maxItems":12}}})";
+
+const FoxgloveChannel kChannels[] =
+    {
+        {kFoxgloveImageChannel, "/camera/left/image", "foxglove.CompressedImage", kImageSchema},
+        {kFoxgloveAnnotationsChannel, "/camera/left/annotations", "foxglove.ImageAnnotations",
+         R"({"type":"object","properties":{"circles":{"type":"array"},"points":{"type":"array"},"texts":{"type":"array"}}})"},
+        {kFoxgloveTfChannel, "/tf", "foxglove.FrameTransforms",
+         R"({"type":"object","properties":{"transforms":{"type":"array","items":{"type":"object","properties":{"timestamp":{"type":"object"},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object"},"rotation":{"type":"object"}}}}}})"},
+        {kFoxgloveNeedlePoseChannel, "/needle/pose", "foxglove.PoseInFrame", kPoseInFrameSchema},
+        {kFoxgloveLogChannel, "/log", "foxglove.Log",
+         R"({"type":"object","properties":{"timestamp":{"type":"object"},"level":{"type":"integer","minimum":0,"maximum":5},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer"}}})"},
+        {kFoxgloveRobotChannel, "/robot/joints", "needlepick.RobotState",
+         R"({"type":"object","properties":{"operating_state":{"type":"object","properties":{"state":{"type":"string"},"is_homed":{"type":"boolean"},"is_busy":{"type":"boolean"},"sub_state":{"type":"string"}}},"measured_js":{"type":"object","properties":{"position":{"type":"array","items":{"type":["number","null"]}}}},"setpoint_js":{"type":"object","properties":{"position":{"type":"array","items":{"type":["number","null"]}}}},"jaw":{"type":"object","properties":{"position":{"type":["number","null"]},"setpoint":{"type":["number","null"]}}},"tool_tip_R_m":{"type":["array","null"]},"frames_R_m":{"type":"array"},"stale":{"type":"boolean"},"link":{"type":"object"},"io_errors":{"type":"object"},"link_problem":{"type":["string","null"]},"joint_control":{"type":"string"}}})"},
+        {kFoxgloveTaskChannel, "/task/state", "needlepick.Task",
+         R"({"type":"object","properties":{"state":{"type":"string"},"phase":{"type":"string"},"pbvs_error_m":{"type":"array"},"pbvs_error_norm_m":{"type":"number"},"target_R_m":{"type":"array"},"tip_R_m":{"type":"array"}}})"},
+        {kFoxgloveNeedleChannel, "/needle", "needlepick.Needle", R"({"type":"object","properties":{"state":{"type":"string"},"tracked":{"type":"boolean"},"markers_px":{"type":"object"},"markers_R_m":{"type":"array"},"arc_R_m":{"type":"array"},"position_m":{"type":["array","null"]},"frame":{"type":"string"},"markers_used":{"type":"integer"},"latency_ms":{"type":"number"},"seq":{"type":"integer"}}})"},
+        {kFoxgloveTimingChannel, "/timing", "needlepick.Timing",
+         R"({"type":"object","properties":{"threads":{"type":"object","additionalProperties":{"type":"object","properties":{"rate_hz":{"type":"number"},"period_ms":{"type":"object"},"compute_ms":{"type":"object"},"wakeup_late_max_ms":{"type":"number"},"overruns":{"type":"integer"},"iterations":{"type":"integer"}}}}}})"},
+        {kFoxgloveRightImageChannel, "/camera/right/image", "foxglove.CompressedImage",
+         kImageSchema},
+        {kFoxgloveLeftCalibrationChannel, "/camera/left/calibration", "foxglove.CameraCalibration",
+         kCalibrationSchema},
+        {kFoxgloveRightCalibrationChannel, "/camera/right/calibration",
+         "foxglove.CameraCalibration", kCalibrationSchema},
+        {kFoxgloveSceneChannel, "/scene", "foxglove.SceneUpdate",
+         R"({"type":"object","properties":{"deletions":{"type":"array"},"entities":{"type":"array"}}})"},
+        {kFoxgloveGraspPlanChannel, "/grasp/plan", "foxglove.PoseInFrame", kPoseInFrameSchema},
+        {kFoxgloveToolPoseChannel, "/tool/pose", "foxglove.PoseInFrame", kPoseInFrameSchema},
 };
 
 bool advertised(std::uint32_t channel_id) {
@@ -100,6 +119,43 @@ FoxgloveClientMessage decode_unsubscribe(const json& message) {
 }  // namespace
 
 std::span<const FoxgloveChannel> foxglove_channels() { return kChannels; }
+
+void FoxglovePacer::start(Clock::time_point now) {
+  if (started_) return;
+  started_ = true;
+  next_ = next_camera_ = next_slow_ = now;
+}
+
+bool FoxglovePacer::tick(Clock::time_point now) {
+  if (!started_ || now < next_) return false;
+  const auto after = [&](double period_s) {
+    return now +
+           std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period_s));
+  };
+  next_ = after(kPeriodS);
+  camera_due_ = now >= next_camera_;
+  if (camera_due_) next_camera_ = after(kCameraPeriodS);
+  slow_due_ = now >= next_slow_;
+  if (slow_due_) next_slow_ = after(kSlowPeriodS);
+  return true;
+}
+
+bool FoxglovePacer::due(int channel) const {
+  if (foxglove_camera_channel(channel)) return camera_due_;
+  if (channel == kFoxgloveLeftCalibrationChannel || channel == kFoxgloveRightCalibrationChannel ||
+      channel == kFoxgloveSceneChannel) {
+    return slow_due_;
+  }
+  return true;
+}
+
+bool FoxglovePacer::fresh(std::uint32_t key, std::uint64_t seq) {
+  const auto [it, inserted] = sent_seq_.try_emplace(key, seq);
+  if (inserted) return true;
+  if (it->second == seq) return false;
+  it->second = seq;
+  return true;
+}
 
 FoxgloveClientMessage decode_foxglove_message(std::string_view text, int max_depth) {
   try {

@@ -3,8 +3,10 @@
 // are unit-tested and fuzzed directly. The session (server.cc) applies what they decode.
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <map>
 #include <span>
 #include <string>
 #include <string_view>
@@ -24,10 +26,53 @@ struct FoxgloveChannel {
 /// Every channel the server advertises, in channel id order.
 std::span<const FoxgloveChannel> foxglove_channels();
 
-/// Channel ids the session treats specially.
-inline constexpr int kFoxgloveImageChannel = 1;
-inline constexpr int kFoxgloveAnnotationsChannel = 2;
-inline constexpr int kFoxgloveLogChannel = 5;
+/// Channel ids, in the order advertised (ids are never reused for another topic).
+inline constexpr int kFoxgloveImageChannel = 1;              // /camera/left/image
+inline constexpr int kFoxgloveAnnotationsChannel = 2;        // /camera/left/annotations
+inline constexpr int kFoxgloveTfChannel = 3;                 // /tf
+inline constexpr int kFoxgloveNeedlePoseChannel = 4;         // /needle/pose
+inline constexpr int kFoxgloveLogChannel = 5;                // /log
+inline constexpr int kFoxgloveRobotChannel = 6;              // /robot/joints
+inline constexpr int kFoxgloveTaskChannel = 7;               // /task/state
+inline constexpr int kFoxgloveNeedleChannel = 8;             // /needle
+inline constexpr int kFoxgloveTimingChannel = 9;             // /timing
+inline constexpr int kFoxgloveRightImageChannel = 10;        // /camera/right/image
+inline constexpr int kFoxgloveLeftCalibrationChannel = 11;   // /camera/left/calibration
+inline constexpr int kFoxgloveRightCalibrationChannel = 12;  // /camera/right/calibration
+inline constexpr int kFoxgloveSceneChannel = 13;             // /scene
+inline constexpr int kFoxgloveGraspPlanChannel = 14;         // /grasp/plan
+inline constexpr int kFoxgloveToolPoseChannel = 15;          // /tool/pose
+/// The camera channels, paced at the camera rate (5 Hz) rather than the telemetry rate.
+constexpr bool foxglove_camera_channel(int id) {
+  return id == kFoxgloveImageChannel || id == kFoxgloveAnnotationsChannel ||
+         id == kFoxgloveRightImageChannel;
+}
+
+/// When a Foxglove subscriber (a WebSocket session, or the recording) is sent what: every
+/// channel at 20 Hz, the camera channels at 5 Hz, the calibrations and the scene once a second;
+/// a message that carries a sequence number (a frame's, a robot sample's) once per
+/// subscription. Pacing starts at the first start(): everything is due at once then.
+class FoxglovePacer {
+ public:
+  using Clock = std::chrono::steady_clock;
+  static constexpr double kPeriodS = 0.05, kCameraPeriodS = 0.2, kSlowPeriodS = 1.0;
+
+  void start(Clock::time_point now);
+  bool started() const { return started_; }
+  /// Advances the timers to `now`; false when nothing is due (not started, or too early).
+  bool tick(Clock::time_point now);
+  /// After a tick() that returned true: whether `channel` is due in it.
+  bool due(int channel) const;
+  /// True the first time subscription `key` is offered sequence number `seq` (records it).
+  bool fresh(std::uint32_t key, std::uint64_t seq);
+  void forget(std::uint32_t key) { sent_seq_.erase(key); }
+
+ private:
+  bool started_ = false;
+  Clock::time_point next_{}, next_camera_{}, next_slow_{};
+  bool camera_due_ = false, slow_due_ = false;
+  std::map<std::uint32_t, std::uint64_t> sent_seq_;
+};
 
 /// A session holds at most this many subscriptions, and a subscribe message carries at most
 /// this many: every subscription costs one message per telemetry tick (20 Hz), so an unbounded

@@ -8,11 +8,14 @@
 #include <cmath>
 #include <deque>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <set>
 #include <sstream>
 #include <variant>
 
+#include "pipeline/rt_thread.h"
+#include "server/foxglove_messages.h"
 #include "server/foxglove_protocol.h"
 #include "server/rpc.h"
 #include "server/telemetry_json.h"
@@ -66,27 +69,6 @@ std::uint64_t wall_ns() {
                                         .count());
 }
 
-nlohmann::json foxglove_time(std::uint64_t ns) {
-  return {{"sec", ns / 1000000000ULL}, {"nsec", ns % 1000000000ULL}};
-}
-
-nlohmann::json pose_json(const Pose& X) {
-  const Eigen::Quaterniond q(X.linear());
-  return {{"position",
-           {{"x", X.translation().x()}, {"y", X.translation().y()}, {"z", X.translation().z()}}},
-          {"orientation", {{"x", q.x()}, {"y", q.y()}, {"z", q.z()}, {"w", q.w()}}}};
-}
-
-nlohmann::json transform_json(std::uint64_t ns, const char* parent, const char* child,
-                              const Pose& X) {
-  const nlohmann::json p = pose_json(X);
-  return {{"timestamp", foxglove_time(ns)},
-          {"parent_frame_id", parent},
-          {"child_frame_id", child},
-          {"translation", p["position"]},
-          {"rotation", p["orientation"]}};
-}
-
 }  // namespace
 
 // Outside the anonymous namespace: Session (which the server's Impl names) holds them.
@@ -123,7 +105,19 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     context.X_RW = runner.X_RW();
     context.backend = std::string(runner.backend());
     context.camera_source = config.camera_source;
+    context.rig = &runner.rig();
+    if (config.recorder != nullptr) recorder_pacer.start(Clock::now());
   }
+
+  /// A time of the pipeline's clock (CLOCK_MONOTONIC) in ns since the Unix epoch, as Foxglove
+  /// stamps messages: through the offset between the two clocks taken at start (a wall-clock
+  /// step later shifts nothing already published). The current time for a stamp never set.
+  std::uint64_t wall_ns_of(Timestamp t) const {
+    if (t.count() <= 0) return wall_ns();
+    return static_cast<std::uint64_t>(t.count() + wall_minus_monotonic_ns);
+  }
+  const std::int64_t wall_minus_monotonic_ns =
+      static_cast<std::int64_t>(wall_ns()) - pipeline::monotonic_now().count();
 
   ServerConfig config;
   pipeline::RealtimeRunner& runner;
@@ -151,19 +145,24 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   pipeline::PerceptionSnapshot perception;
   pipeline::TaskSnapshot task;
   pipeline::FrameSnapshot frame;
+  pipeline::PerceivedSnapshot perceived;
   pipeline::CameraSnapshot camera_stats;
   pipeline::FrameChecksSnapshot frame_checks;
   std::uint64_t last_camera_seq = ~0ULL;
   Clock::time_point last_camera_build{};
-  std::shared_ptr<const std::string> camera_text, camera_foxglove_image, camera_foxglove_ann;
+  std::shared_ptr<const std::string> camera_text;
 
   void accept();
   void on_tick();
   bool host_ok(const std::string& host) const;
   bool origin_ok(const std::string& origin, const std::string& host) const;
   nlohmann::json status() {
-    return status_json(context, robot, perception, task, camera_stats, frame_checks);
+    nlohmann::json j = status_json(context, robot, perception, task, camera_stats, frame_checks);
+    if (config.recorder != nullptr) j["recording"] = recording_json(*config.recorder);
+    return j;
   }
+  FoxglovePacer recorder_pacer;
+  bool recorder_failure_reported = false;
   /// Handles one JSON-RPC request; returns the response now, or nothing when it will come
   /// later (a command queued for the task thread). `session` may be null (HTTP).
   std::optional<nlohmann::json> handle_rpc(const std::shared_ptr<Session>& session,
@@ -284,6 +283,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::map<std::string, Subscription> subscriptions;
   // Foxglove: subscription id → channel id.
   std::map<std::uint32_t, int> fox_subscriptions;
+  FoxglovePacer fox_pacer;
   RateLimiter limiter_;
 
   bool due(const std::string& topic, Clock::time_point now) {
@@ -404,14 +404,14 @@ class Session : public std::enable_shared_from_this<Session> {
           break;
         }
         fox_subscriptions[s.id] = s.channel_id;
+        fox_pacer.forget(s.id);
       }
-      if (!subscribe->subscriptions.empty()) {
-        // Pacing: every channel at 20 Hz, the camera channels at 5 Hz.
-        subscriptions.try_emplace("fox", Subscription{0.05, Clock::now()});
-        subscriptions.try_emplace("fox_camera", Subscription{0.2, Clock::now()});
-      }
+      if (!subscribe->subscriptions.empty()) fox_pacer.start(Clock::now());
     } else if (const auto* unsubscribe = std::get_if<FoxgloveUnsubscribe>(&message)) {
-      for (const std::uint32_t sid : unsubscribe->subscription_ids) fox_subscriptions.erase(sid);
+      for (const std::uint32_t sid : unsubscribe->subscription_ids) {
+        fox_subscriptions.erase(sid);
+        fox_pacer.forget(sid);
+      }
     } else {
       status(1, "unsupported op \"" + std::get<FoxgloveUnsupported>(message).op + "\"");
     }
@@ -700,7 +700,7 @@ std::optional<nlohmann::json> Server::Impl::handle_request(
       std::vector<std::string> remaining;
       for (const auto& [name, sub] : session->subscriptions) {
         (void)sub;
-        if (name.rfind("fox", 0) != 0) remaining.push_back(name);
+        remaining.push_back(name);
       }
       return rpc_result(id, {{"topics", remaining}});
     }
@@ -759,6 +759,30 @@ std::optional<nlohmann::json> Server::Impl::handle_request(
   return std::nullopt;
 }
 
+nlohmann::json recording_json(const pipeline::McapRecorder& r) {
+  const pipeline::RecorderStats st = r.stats();
+  nlohmann::json by_topic = nlohmann::json::object();
+  const auto channels = foxglove_channels();
+  for (std::size_t i = 0; i < st.written_by_channel.size() && i < channels.size(); ++i) {
+    by_topic[channels[i].topic] = st.written_by_channel[i];
+  }
+  return {{"path", r.path().string()},
+          {"messages", st.written},
+          {"queued", st.queued},
+          {"dropped", st.dropped},
+          {"bytes", st.bytes},
+          {"by_topic", by_topic},
+          {"error", st.error.empty() ? nlohmann::json(nullptr) : nlohmann::json(st.error)}};
+}
+
+std::vector<pipeline::RecordChannel> recorded_channels() {
+  std::vector<pipeline::RecordChannel> out;
+  for (const FoxgloveChannel& c : foxglove_channels()) {
+    out.push_back({c.topic, c.schema_name, c.schema});
+  }
+  return out;
+}
+
 void Server::Impl::accept() {
   acceptor.async_accept([self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
     if (ec) {
@@ -778,6 +802,7 @@ void Server::Impl::on_tick() {
   camera_stats = runner.camera();
   frame_checks = runner.frame_checks();
   frame = runner.frame();
+  perceived = runner.perceived();
 
   // Command replies.
   auto answer = [&](Pending& p, const nlohmann::json& response) {
@@ -852,7 +877,13 @@ void Server::Impl::on_tick() {
     const std::string message = e->type == "task_state"
                                     ? e->from + " -> " + e->to + " (" + e->reason + ")"
                                     : e->reason + (e->detail.empty() ? "" : ": " + e->detail);
-    std::shared_ptr<const std::string> fox;
+    std::shared_ptr<const std::string> fox;  // the foxglove.Log, built for the first subscriber
+    std::uint64_t fox_log_ns = 0;
+    if (config.recorder != nullptr) {
+      fox_log_ns = wall_ns_of(e->stamp);
+      fox = std::make_shared<const std::string>(foxglove_log(fox_log_ns, e->level, message).dump());
+      config.recorder->record(kFoxgloveLogChannel - 1, fox_log_ns, fox);
+    }
     for (const auto& s : live) {
       if (!s->foxglove()) {
         s->send(text, false, false);
@@ -860,19 +891,13 @@ void Server::Impl::on_tick() {
       }
       for (const auto& [sid, channel] : s->fox_subscriptions) {
         if (channel != kFoxgloveLogChannel) continue;
-        const nlohmann::json log = {{"timestamp", foxglove_time(wall_ns())},
-                                    {"level", 2},
-                                    {"message", message},
-                                    {"name", "needlepick"},
-                                    {"file", ""},
-                                    {"line", 0}};
-        std::string payload = log.dump();
-        std::string frame_bytes(1 + 4 + 8, '\0');
-        frame_bytes[0] = 0x01;
-        for (int i = 0; i < 4; ++i) frame_bytes[1 + i] = static_cast<char>((sid >> (8 * i)) & 0xff);
-        const std::uint64_t ns = wall_ns();
-        for (int i = 0; i < 8; ++i) frame_bytes[5 + i] = static_cast<char>((ns >> (8 * i)) & 0xff);
-        s->send(std::make_shared<const std::string>(frame_bytes + payload), true, true);
+        if (!fox) {
+          const std::uint64_t ns = wall_ns_of(e->stamp);
+          fox_log_ns = ns;
+          fox = std::make_shared<const std::string>(foxglove_log(ns, e->level, message).dump());
+        }
+        s->send(std::make_shared<const std::string>(foxglove_message_data(sid, fox_log_ns, *fox)),
+                true, true);
       }
     }
   }
@@ -905,94 +930,141 @@ void Server::Impl::on_tick() {
     built[topic] = text;
     return text;
   };
-  // Foxglove messages per channel, built lazily.
-  std::map<int, std::string> fox_payload;
-  auto fox_text = [&](int channel) -> const std::string& {
-    auto it = fox_payload.find(channel);
-    if (it != fox_payload.end()) return it->second;
-    const std::uint64_t ns = wall_ns();
-    nlohmann::json j;
+  // Foxglove messages per channel, built lazily, once per tick: the payload and its stamp (ns
+  // since the epoch: the capture time of the frame it shows, the robot's measurement time), the
+  // sequence number of what it shows when it must reach a subscriber only once, or nothing while
+  // there is nothing valid to publish (no frame yet, the needle not tracked).
+  struct FoxMessage {
+    std::uint64_t ns = 0;
+    std::optional<std::uint64_t> seq;
+    std::string payload;
+  };
+  std::map<int, std::optional<FoxMessage>> fox_built;
+  const pipeline::FrameSnapshot& shown = perceived.frame;
+  const PerceptionOutput& shown_out = perceived.perception.output;
+  const std::uint64_t shown_ns = wall_ns_of(shown.capture_stamp);
+  const bool shown_pose =
+      perceived.perception.valid && shown_out.needle.state != NeedleTrackState::kLost;
+  auto fox_message = [&](int channel) -> const std::optional<FoxMessage>& {
+    if (auto it = fox_built.find(channel); it != fox_built.end()) return it->second;
+    std::optional<FoxMessage> m;
+    const auto make = [&](std::uint64_t ns, std::optional<std::uint64_t> seq,
+                          const nlohmann::json& j) {
+      m = FoxMessage{ns, seq, j.dump()};
+    };
     switch (channel) {
-      case kFoxgloveImageChannel: {
-        const nlohmann::json cam = camera_json(frame, perception, task);
-        j = {{"timestamp", foxglove_time(ns)},
-             {"frame_id", "E"},
-             {"format", "jpeg"},
-             {"data", cam.value("left_jpeg", "")}};
+      case kFoxgloveImageChannel:
+      case kFoxgloveRightImageChannel: {
+        const bool left = channel == kFoxgloveImageChannel;
+        if (auto j = foxglove_compressed_image(shown_ns, left ? "E" : "F",
+                                               left ? shown.left : shown.right)) {
+          make(shown_ns, shown.seq, *j);
+        }
         break;
       }
       case kFoxgloveAnnotationsChannel: {
-        nlohmann::json circles = nlohmann::json::array();
-        if (perception.valid) {
-          for (const StereoMarkerObservation& mk : perception.output.observation.markers) {
-            if (!mk.left.found) continue;
-            circles.push_back({{"timestamp", foxglove_time(ns)},
-                               {"position", {{"x", mk.left.p_px.x}, {"y", mk.left.p_px.y}}},
-                               {"diameter", 12.0},
-                               {"thickness", 2.0},
-                               {"fill_color", {{"r", 0}, {"g", 0}, {"b", 0}, {"a", 0}}},
-                               {"outline_color", {{"r", 1}, {"g", 0.2}, {"b", 0.8}, {"a", 1}}}});
-          }
+        if (shown.left.empty() || context.rig == nullptr) break;
+        ImageOverlay overlay;
+        if (perceived.perception.valid) overlay.observation = &shown_out.observation;
+        if (shown_pose) {
+          overlay.X_EN = &shown_out.needle.X_EN;
+          overlay.needle = context.needle;
         }
-        j = {{"circles", circles},
-             {"points", nlohmann::json::array()},
-             {"texts", nlohmann::json::array()}};
+        make(shown_ns, shown.seq, foxglove_image_annotations(shown_ns, *context.rig, overlay));
         break;
       }
-      case 3: {
+      case kFoxgloveLeftCalibrationChannel:
+      case kFoxgloveRightCalibrationChannel: {
+        if (context.rig == nullptr) break;
+        const bool left = channel == kFoxgloveLeftCalibrationChannel;
+        const std::uint64_t ns = wall_ns();
+        make(ns, std::nullopt,
+             foxglove_camera_calibration(ns, left ? "E" : "F", *context.rig,
+                                         left ? Eye::kLeft : Eye::kRight));
+        break;
+      }
+      case kFoxgloveTfChannel: {
+        // The fixed transforms now; the arm's at its measurement, the needle's at its frame.
+        const std::uint64_t ns = wall_ns();
         nlohmann::json tfs = nlohmann::json::array();
-        tfs.push_back(transform_json(ns, "R", "W", context.X_RW));
-        tfs.push_back(transform_json(ns, "R", "E", context.X_RE));
+        tfs.push_back(foxglove_transform(ns, "R", "W", context.X_RW));
+        tfs.push_back(foxglove_transform(ns, "R", "E", context.X_RE));
+        if (context.rig != nullptr) {
+          tfs.push_back(foxglove_transform(ns, "E", "F", context.rig->X_FE().inverse()));
+        }
         if (robot.measured.all_finite()) {
-          tfs.push_back(transform_json(ns, "R", "K", context.model->forward(robot.measured)));
+          const std::uint64_t robot_ns = wall_ns_of(robot.stamp);
           tfs.push_back(
-              transform_json(ns, "R", "T", context.model->forward_tool_tip(robot.measured)));
+              foxglove_transform(robot_ns, "R", "K", context.model->forward(robot.measured)));
+          tfs.push_back(foxglove_transform(robot_ns, "R", "T",
+                                           context.model->forward_tool_tip(robot.measured)));
         }
-        if (perception.valid && perception.output.needle.state != NeedleTrackState::kLost) {
-          tfs.push_back(transform_json(ns, "E", "N", perception.output.needle.X_EN));
-        }
-        j = {{"transforms", tfs}};
+        if (shown_pose)
+          tfs.push_back(foxglove_transform(shown_ns, "E", "N", shown_out.needle.X_EN));
+        make(ns, std::nullopt, {{"transforms", tfs}});
         break;
       }
-      case 4: {
-        const Pose X_RN =
-            perception.valid ? context.X_RE * perception.output.needle.X_EN : Pose::Identity();
-        j = {{"timestamp", foxglove_time(ns)}, {"frame_id", "R"}, {"pose", pose_json(X_RN)}};
+      case kFoxgloveNeedlePoseChannel:
+        if (shown_pose) {
+          make(shown_ns, shown.seq,
+               foxglove_pose_in_frame(shown_ns, "R", context.X_RE * shown_out.needle.X_EN));
+        }
+        break;
+      case kFoxgloveSceneChannel: {
+        if (context.needle == nullptr) break;
+        const std::uint64_t ns = wall_ns();
+        make(ns, std::nullopt,
+             foxglove_scene_update(ns, runner.planes_R(), *context.needle, shown_pose));
         break;
       }
-      case 6:
-        j = robot_json(context, robot);
+      case kFoxgloveGraspPlanChannel:
+        if (task.telemetry.plan) {
+          const std::uint64_t ns = wall_ns_of(task.stamp);
+          make(ns, std::nullopt, foxglove_pose_in_frame(ns, "R", task.telemetry.plan->X_RT_grasp));
+        }
         break;
-      case 7:
-        j = task_json(task);
+      case kFoxgloveToolPoseChannel:
+        // The jaw tip from the measured joints, moved by the tool loop's correction when in use.
+        if (!robot.stale && robot.measured.all_finite()) {
+          Pose X_RT = context.model->forward_tool_tip(robot.measured);
+          if (task.telemetry.tool_correction_valid) {
+            X_RT.translation() += task.telemetry.tool_correction_R;
+          }
+          const std::uint64_t ns = wall_ns_of(robot.stamp);
+          make(ns, robot.seq, foxglove_pose_in_frame(ns, "R", X_RT));
+        }
         break;
-      case 8:
-        j = needle_json(context, perception);
+      case kFoxgloveRobotChannel:
+        make(wall_ns_of(robot.stamp), robot.seq, robot_json(context, robot));
         break;
-      case 9:
-        j = timing_json(runner.timing());
+      case kFoxgloveTaskChannel:
+        make(wall_ns_of(task.stamp), std::nullopt, task_json(task));
+        break;
+      case kFoxgloveNeedleChannel:
+        if (perception.valid) {
+          make(wall_ns_of(perception.output.capture_stamp), perception.output.seq,
+               needle_json(context, perception));
+        }
+        break;
+      case kFoxgloveTimingChannel:
+        make(wall_ns(), std::nullopt, timing_json(runner.timing()));
         break;
       default:
-        j = nlohmann::json::object();
+        break;
     }
-    return fox_payload[channel] = j.dump();
+    return fox_built[channel] = std::move(m);
   };
   for (const auto& s : live) {
     if (s->foxglove()) {
-      if (!s->due("fox", now)) continue;
-      const bool camera_due = s->due("fox_camera", now);  // once per tick for both channels
+      if (!s->fox_pacer.tick(now)) continue;
       for (const auto& [sid, channel] : s->fox_subscriptions) {
         if (channel == kFoxgloveLogChannel) continue;  // sent with the events
-        const bool camera =
-            channel == kFoxgloveImageChannel || channel == kFoxgloveAnnotationsChannel;
-        if (camera && !camera_due) continue;
-        const std::string& payload = fox_text(channel);
-        std::string bytes(1 + 4 + 8, '\0');
-        bytes[0] = 0x01;
-        for (int i = 0; i < 4; ++i) bytes[1 + i] = static_cast<char>((sid >> (8 * i)) & 0xff);
-        const std::uint64_t ns = wall_ns();
-        for (int i = 0; i < 8; ++i) bytes[5 + i] = static_cast<char>((ns >> (8 * i)) & 0xff);
-        s->send(std::make_shared<const std::string>(bytes + payload), true, true);
+        if (!s->fox_pacer.due(channel)) continue;
+        const std::optional<FoxMessage>& m = fox_message(channel);
+        if (!m) continue;
+        if (m->seq && !s->fox_pacer.fresh(sid, *m->seq)) continue;  // sent already
+        s->send(std::make_shared<const std::string>(foxglove_message_data(sid, m->ns, m->payload)),
+                true, true);
       }
       continue;
     }
@@ -1001,6 +1073,43 @@ void Server::Impl::on_tick() {
       if (!s->due(topic, now)) continue;
       if (topic == "camera" && frame.left.empty()) continue;
       s->send(topic_text(topic), false, true);
+    }
+  }
+
+  // The recording: every channel, paced as for a session subscribed to all of them.
+  if (config.recorder != nullptr && !config.recorder->failed() && recorder_pacer.tick(now)) {
+    for (const FoxgloveChannel& c : foxglove_channels()) {
+      if (c.id == kFoxgloveLogChannel || !recorder_pacer.due(c.id)) continue;
+      const std::optional<FoxMessage>& m = fox_message(c.id);
+      if (!m) continue;
+      if (m->seq && !recorder_pacer.fresh(static_cast<std::uint32_t>(c.id), *m->seq)) continue;
+      config.recorder->record(static_cast<std::size_t>(c.id - 1), m->ns,
+                              std::make_shared<const std::string>(m->payload));
+    }
+  }
+  if (config.recorder != nullptr && config.recorder->failed() && !recorder_failure_reported) {
+    // Once: the recording has stopped (a full disk, a failed write); the task goes on.
+    recorder_failure_reported = true;
+    const std::string why = "recording stopped: " + config.recorder->stats().error;
+    std::cerr << "needlepick: " << why << "\n";
+    const auto text = std::make_shared<const std::string>(
+        rpc_notification(
+            "event",
+            {{"type", "log"}, {"stamp", wall_seconds()}, {"level", "error"}, {"message", why}})
+            .dump());
+    const std::uint64_t ns = wall_ns();
+    const std::string log = foxglove_log(ns, "error", why).dump();
+    for (const auto& s : live) {
+      if (!s->foxglove()) {
+        s->send(text, false, false);
+        continue;
+      }
+      for (const auto& [sid, channel] : s->fox_subscriptions) {
+        if (channel == kFoxgloveLogChannel) {
+          s->send(std::make_shared<const std::string>(foxglove_message_data(sid, ns, log)), true,
+                  true);
+        }
+      }
     }
   }
 
@@ -1040,8 +1149,6 @@ std::uint16_t Server::port() const {
 
 void Server::run(bool handle_signals) {
   Impl& m = *impl_;
-  // For Foxglove sessions the "fox" pseudo-topic paces all channels (20 Hz) and "fox_camera"
-  // the images (5 Hz): set when they subscribe.
   if (handle_signals) {
     m.signals.add(SIGINT);
     m.signals.add(SIGTERM);

@@ -21,10 +21,12 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "core/status.h"
+#include "pipeline/mcap_recorder.h"
 #include "pipeline/realtime_runner.h"
 
 namespace needlepick::server {
@@ -50,7 +52,17 @@ struct ServerConfig {
   std::vector<std::string> allowed_origins;
   /// camera.source of the system config, reported in `status`.
   std::string camera_source = "sim";
+  /// The recording (`run --record`): fed every tick as a subscriber of every Foxglove channel
+  /// would be, the channel of index i being the channel of id i + 1. Null: none. Owned by the
+  /// caller; outlives the server.
+  pipeline::McapRecorder* recorder = nullptr;
 };
+
+/// The recording's channels: the Foxglove channels, in id order.
+std::vector<pipeline::RecordChannel> recorded_channels();
+/// `{"path","messages","queued","dropped","bytes","by_topic":{topic: n},"error"}` of a
+/// recording (the `recording` of `status`, and `run`'s last line).
+nlohmann::json recording_json(const pipeline::McapRecorder& recorder);
 
 struct ServerStats {
   std::uint64_t connections = 0;

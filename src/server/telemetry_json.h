@@ -17,6 +17,8 @@ struct TelemetryContext {
   std::string backend;
   /// camera.source of the system config ("sim", "video", …).
   std::string camera_source = "sim";
+  /// The stereo calibration the pipeline uses (Foxglove's calibration channels, overlays).
+  const StereoRig* rig = nullptr;
 };
 
 nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnapshot& robot,

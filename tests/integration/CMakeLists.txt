@@ -29,6 +29,23 @@ add_test(NAME api_protocol_test
     --binary $<TARGET_FILE:needlepick>)
 set_tests_properties(api_protocol_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
 
+# The Foxglove channels read by Foxglove's own client library (npm @foxglove/ws-protocol over
+# npm ws, installed by scripts/setup) during a grasp: stamps, pairing of images and
+# annotations, calibrations, validity. Real time, so alone.
+find_program(NEEDLEPICK_NODE node REQUIRED)
+add_test(NAME foxglove_client_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/foxglove_client_test.mjs
+    --server-cmd "$<TARGET_FILE:needlepick> run --listen 127.0.0.1:0")
+set_tests_properties(foxglove_client_test PROPERTIES TIMEOUT 300 LABELS integration
+  RUN_SERIAL TRUE)
+
+# `run --record` during a grasp stopped by SIGTERM, read back by npm @mcap/core
+# (mcap_reader_check.mjs); an unwritable path ends the run. Real time, so alone.
+add_test(NAME mcap_record_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_record_test.mjs
+    --binary $<TARGET_FILE:needlepick> --out ${CMAKE_BINARY_DIR}/artifacts/mcap_record)
+set_tests_properties(mcap_record_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
+
 # Robot-link and process faults (issue 8): the dvrk backend against the standalone firmware_sim
 # with 20 % loss, duplication and reordering in both directions and a link outage (grasps
 # succeed or hold), and `needlepick` SIGKILLed mid-grasp (the arm holds still; a restarted

@@ -2,12 +2,16 @@
 """Benchmark of the real-time pipeline behind `needlepick run`, with and without network load.
 
     tests/perf/pipeline_bench.py --binary build/bin/needlepick [--clients 40] [--grasps 3]
+    tests/perf/pipeline_bench.py --binary build/bin/needlepick --record-dir DIR [--grasps 10]
 
 Runs twice, each time on a fresh server (127.0.0.1, ephemeral port):
   * "0 clients": only the controlling session and a `status` prober;
   * "K clients + 1 stalled": as well, K JSON-RPC clients subscribed to every topic at 50 Hz and
     reading at full rate, and one client that subscribes to everything and never reads (when the
     server drops it, a new one takes its place, so one is always there).
+With --record-dir, the two runs are instead "0 clients" without and with `run --record
+DIR/bench.mcap` (what recording costs the pipeline); the recording's own figures (messages,
+drops, bytes) are reported from `status`.
 In each run it performs N grasps back to back (start_grasp → task_finished, then reset) and
 reports, per grasp, the time from start_grasp to task_finished and the outcome; the pipeline's
 own figures from the `timing` topic at the end (cumulative since the server started: thread rates,
@@ -184,9 +188,11 @@ async def one_grasp(server: api.ServerProcess, controller: api.RpcClient, index:
 
 
 async def bench_run(binary: str, clients: int, stalled: bool, grasps: int, rate_hz: float,
-                    grasp_timeout_s: float) -> dict:
+                    grasp_timeout_s: float, record_path: Optional[str] = None) -> dict:
     label = f"{clients} clients + 1 stalled" if stalled else f"{clients} clients"
-    server = api.ServerProcess(binary)
+    if record_path:
+        label += ", recording"
+    server = api.ServerProcess(binary, extra_args=("--record", record_path) if record_path else ())
     log(f"--- {label}: starting the server")
     server.start()
     t_start = time.monotonic()
@@ -231,6 +237,9 @@ async def bench_run(binary: str, clients: int, stalled: bool, grasps: int, rate_
         cpu_after = server.cpu_seconds()
         rss_after = server.rss_bytes()
         timing = await read_timing(controller)
+        if record_path:
+            status = await controller.call("status")
+            result["recording"] = (status.get("result") or {}).get("recording")
 
         totals = collections.Counter()
         for rd in readers:
@@ -318,6 +327,8 @@ def comparison(runs: list[dict]) -> dict:
         "perceived_drops": ("pipeline", "queues", "perceived", "drops"),
         "server_cpu_percent": ("server", "cpu_percent_of_one_core"),
         "server_rss_after_mib": ("server", "rss_mib", "after"),
+        "recorded_messages": ("recording", "messages"),
+        "recording_dropped": ("recording", "dropped"),
     }
     return {name: {r["label"]: get(r, *path) for r in runs} for name, path in rows.items()}
 
@@ -325,11 +336,15 @@ def comparison(runs: list[dict]) -> dict:
 async def main_async(args) -> tuple[dict, int]:
     runs = []
     exit_code = 0
-    configs = [(0, False)] + ([(args.clients, True)] if args.clients >= 0 else [])
-    for clients, stalled in configs:
+    if args.record_dir:
+        os.makedirs(args.record_dir, exist_ok=True)
+        configs = [(0, False, None), (0, False, os.path.join(os.path.abspath(args.record_dir), "bench.mcap"))]
+    else:
+        configs = [(0, False, None)] + ([(args.clients, True, None)] if args.clients >= 0 else [])
+    for clients, stalled, record_path in configs:
         try:
             run = await bench_run(os.path.abspath(args.binary), clients, stalled, args.grasps, args.rate_hz,
-                                  args.grasp_timeout)
+                                  args.grasp_timeout, record_path)
         except api.ServerError as e:
             log(f"the server could not be started: {e}")
             return {"error": f"server could not be started: {e}", "runs": runs}, 2
@@ -357,6 +372,7 @@ def main() -> int:
     ap.add_argument("--rate-hz", type=float, default=50.0, help="subscription rate of the clients")
     ap.add_argument("--grasp-timeout", type=float, default=60.0, help="s to wait for task_finished")
     ap.add_argument("--timeout", type=float, default=1200.0, help="hard overall limit, s")
+    ap.add_argument("--record-dir", help="compare runs without and with `run --record DIR/bench.mcap`")
     args = ap.parse_args()
 
     def hard_timeout() -> None:

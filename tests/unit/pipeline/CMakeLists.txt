@@ -4,3 +4,6 @@ needlepick_add_test(NAME pipeline_test
 needlepick_add_test(NAME pipeline_camera_test
   SOURCES camera_test.cc
   LIBS needlepick_app_lib LABELS threaded SERIAL)
+needlepick_add_test(NAME pipeline_mcap_recorder_test
+  SOURCES mcap_recorder_test.cc
+  LIBS needlepick_pipeline LABELS threaded)

@@ -3,6 +3,7 @@
 #include "server/foxglove_protocol.h"
 
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <variant>
 
@@ -30,13 +31,26 @@ std::string malformed(const std::string& text) {
 TEST_CASE("foxglove: the advertised channels have distinct ids and JSON schemas",
           "[server][foxglove]") {
   const auto channels = foxglove_channels();
-  REQUIRE(channels.size() == 9);
+  REQUIRE(channels.size() == 15);
   for (std::size_t i = 0; i < channels.size(); ++i) {
     CHECK(channels[i].id == static_cast<int>(i) + 1);
-    CHECK(std::string(channels[i].schema).front() == '{');
+    const auto schema = nlohmann::json::parse(channels[i].schema);  // throws unless JSON
+    CHECK(schema["type"] == "object");
   }
-  CHECK(std::string(channels[kFoxgloveImageChannel - 1].topic) == "/camera/left/image");
-  CHECK(std::string(channels[kFoxgloveLogChannel - 1].schema_name) == "foxglove.Log");
+  const auto topic = [&](int id) { return std::string(channels[id - 1].topic); };
+  const auto schema_name = [&](int id) { return std::string(channels[id - 1].schema_name); };
+  CHECK(topic(kFoxgloveImageChannel) == "/camera/left/image");
+  CHECK(topic(kFoxgloveRightImageChannel) == "/camera/right/image");
+  CHECK(topic(kFoxgloveLeftCalibrationChannel) == "/camera/left/calibration");
+  CHECK(schema_name(kFoxgloveRightCalibrationChannel) == "foxglove.CameraCalibration");
+  CHECK(topic(kFoxgloveRobotChannel) == "/robot/joints");
+  CHECK(topic(kFoxgloveTaskChannel) == "/task/state");
+  CHECK(schema_name(kFoxgloveSceneChannel) == "foxglove.SceneUpdate");
+  CHECK(topic(kFoxgloveGraspPlanChannel) == "/grasp/plan");
+  CHECK(topic(kFoxgloveToolPoseChannel) == "/tool/pose");
+  CHECK(schema_name(kFoxgloveLogChannel) == "foxglove.Log");
+  CHECK(foxglove_camera_channel(kFoxgloveRightImageChannel));
+  CHECK_FALSE(foxglove_camera_channel(kFoxgloveLeftCalibrationChannel));
 }
 
 TEST_CASE("foxglove: subscribe and unsubscribe decode", "[server][foxglove]") {
@@ -130,4 +144,40 @@ TEST_CASE("foxglove: one subscribe carries at most kMaxFoxgloveSubscriptions",
 TEST_CASE("foxglove: errors are printable ASCII", "[server][foxglove]") {
   const std::string message = malformed("{\"op\":\xff}");
   for (const char c : message) CHECK((c >= 0x20 && c < 0x7f));
+}
+
+TEST_CASE("foxglove: the pacer sends at 20 Hz, cameras at 5 Hz, calibrations and the scene at 1 Hz",
+          "[server][foxglove]") {
+  using namespace std::chrono_literals;
+  FoxglovePacer pacer;
+  const FoxglovePacer::Clock::time_point t0{};
+  CHECK_FALSE(pacer.tick(t0 + 1s));  // not started: nothing
+  pacer.start(t0);
+  REQUIRE(pacer.tick(t0));  // everything at once at the start
+  CHECK(pacer.due(kFoxgloveTfChannel));
+  CHECK(pacer.due(kFoxgloveImageChannel));
+  CHECK(pacer.due(kFoxgloveLeftCalibrationChannel));
+  CHECK_FALSE(pacer.tick(t0 + 10ms));  // too early
+  REQUIRE(pacer.tick(t0 + 50ms));
+  CHECK(pacer.due(kFoxgloveRobotChannel));
+  CHECK_FALSE(pacer.due(kFoxgloveRightImageChannel));
+  CHECK_FALSE(pacer.due(kFoxgloveSceneChannel));
+  REQUIRE(pacer.tick(t0 + 200ms));
+  CHECK(pacer.due(kFoxgloveAnnotationsChannel));
+  CHECK_FALSE(pacer.due(kFoxgloveRightCalibrationChannel));
+  REQUIRE(pacer.tick(t0 + 1000ms));
+  CHECK(pacer.due(kFoxgloveSceneChannel));
+  pacer.start(t0 + 1h);  // started already: unchanged
+  CHECK(pacer.tick(t0 + 1050ms));
+}
+
+TEST_CASE("foxglove: the pacer offers each sequence number once per subscription",
+          "[server][foxglove]") {
+  FoxglovePacer pacer;
+  CHECK(pacer.fresh(1, 10));
+  CHECK_FALSE(pacer.fresh(1, 10));
+  CHECK(pacer.fresh(2, 10));  // another subscription
+  CHECK(pacer.fresh(1, 11));
+  pacer.forget(1);
+  CHECK(pacer.fresh(1, 11));  // subscribed again: sent again
 }

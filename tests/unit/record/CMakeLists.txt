@@ -1,0 +1,9 @@
+# The test parses the files back byte by byte with its own reader (hence zlib, for the CRCs) and
+# has them read by an independent one: npm @mcap/core, through
+# tests/integration/mcap_reader_check.mjs.
+find_package(ZLIB REQUIRED)
+needlepick_add_test(NAME record_mcap_writer_test
+  SOURCES mcap_writer_test.cc
+  LIBS needlepick_record ZLIB::ZLIB LABELS unit)
+target_compile_definitions(record_mcap_writer_test PRIVATE
+  NEEDLEPICK_MCAP_CHECK="${CMAKE_SOURCE_DIR}/tests/integration/mcap_reader_check.mjs")
