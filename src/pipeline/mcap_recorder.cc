@@ -1,17 +1,23 @@
 #include "pipeline/mcap_recorder.h"
 
+#include <unistd.h>
+
+#include <system_error>
 #include <utility>
 
 namespace needlepick::pipeline {
 
 McapRecorder::McapRecorder(std::filesystem::path path, std::size_t queue_capacity)
-    : path_(std::move(path)), queue_(queue_capacity) {}
+    : path_(std::move(path)), queue_(queue_capacity) {
+  partial_path_ = path_;
+  partial_path_ += "." + std::to_string(::getpid()) + ".partial";
+}
 
 Result<std::unique_ptr<McapRecorder>> McapRecorder::open(const std::filesystem::path& path,
                                                          std::span<const RecordChannel> channels,
                                                          std::size_t queue_capacity) {
   std::unique_ptr<McapRecorder> r(new McapRecorder(path, queue_capacity));
-  if (Status s = r->writer_.open(path); !s) return s;
+  if (Status s = r->writer_.open(r->partial_path_); !s) return s;
   for (const RecordChannel& c : channels) {
     const Result<std::uint16_t> schema =
         r->writer_.add_schema(c.schema_name, "jsonschema", c.schema);
@@ -26,7 +32,20 @@ Result<std::unique_ptr<McapRecorder>> McapRecorder::open(const std::filesystem::
   return r;
 }
 
-McapRecorder::~McapRecorder() { (void)close(); }
+McapRecorder::~McapRecorder() {
+  if (closed_) return;
+  stop_thread();
+  (void)writer_.close();
+  std::error_code ec;
+  std::filesystem::remove(partial_path_, ec);
+}
+
+void McapRecorder::stop_thread() {
+  stop_.store(true, std::memory_order_release);
+  signal_.fetch_add(1, std::memory_order_release);
+  signal_.notify_one();
+  if (thread_.joinable()) thread_.join();
+}
 
 bool McapRecorder::record(std::size_t channel_index, std::uint64_t log_time_ns,
                           std::shared_ptr<const std::string> payload) {
@@ -57,7 +76,10 @@ void McapRecorder::run() {
     bool wrote = false;
     while (std::optional<Item> item = queue_.try_pop()) {
       wrote = true;
-      if (failed()) continue;  // drain: the recording has stopped
+      if (failed()) {  // drain: the recording has stopped
+        dropped_.fetch_add(1, std::memory_order_relaxed);
+        continue;
+      }
       const std::size_t i = item->channel;
       const Status s = writer_.write_message(channel_ids_[i], sequence_[i]++, item->log_time_ns,
                                              item->log_time_ns, *item->payload);
@@ -78,11 +100,16 @@ void McapRecorder::run() {
 Status McapRecorder::close() {
   if (closed_) return close_status_;
   closed_ = true;
-  stop_.store(true, std::memory_order_release);
-  signal_.fetch_add(1, std::memory_order_release);
-  signal_.notify_one();
-  if (thread_.joinable()) thread_.join();
+  stop_thread();
   Status s = writer_.close();
+  if (s && !failed()) {
+    std::error_code ec;
+    std::filesystem::rename(partial_path_, path_, ec);
+    if (ec) {
+      s = Status(StatusCode::kUnavailable, "mcap: cannot rename '" + partial_path_.string() +
+                                               "' to '" + path_.string() + "': " + ec.message());
+    }
+  }
   {
     std::lock_guard lock(stats_mutex_);
     bytes_ = writer_.stats().bytes;

@@ -1,7 +1,10 @@
 // Recording of the Foxglove channels to an MCAP file without ever blocking the producer: a
 // bounded single-producer queue to a writer thread that owns the file (record::McapWriter).
 // A full queue drops the message and counts it; a failed write (a full disk) stops the
-// recording, keeps what was written readable as far as the writer got, and is reported.
+// recording and is reported. The file is written as `<path>.<pid>.partial` beside `path` and
+// renamed to `path` when close() finishes it: an existing file at `path` is replaced only by a
+// finished recording, and a recorder destroyed without close() (a start-up that failed after
+// it opened) deletes its partial file.
 #pragma once
 
 #include <atomic>
@@ -28,10 +31,14 @@ struct RecordChannel {
 };
 
 struct RecorderStats {
-  std::uint64_t queued = 0;   // accepted by record()
-  std::uint64_t dropped = 0;  // refused by record(): queue full, or the recording stopped
-  std::uint64_t written = 0;  // in the file
-  std::uint64_t bytes = 0;    // the file's size so far (at close: final)
+  std::uint64_t queued = 0;  // accepted by record()
+  /// Refused by record() (queue full, the recording stopped), or queued and then discarded
+  /// because a write had failed.
+  std::uint64_t dropped = 0;
+  /// Handed to the MCAP writer. After a clean close, exactly what the file holds; after a failed
+  /// write, an upper bound (the failed chunk's messages are counted) for a file left unfinished.
+  std::uint64_t written = 0;
+  std::uint64_t bytes = 0;  // the file's size so far (at close: final)
   /// Messages written, by channel (in the order the channels were given).
   std::vector<std::uint64_t> written_by_channel;
   /// Why the recording stopped ("" while it runs or after a clean close).
@@ -45,7 +52,7 @@ class McapRecorder {
   static Result<std::unique_ptr<McapRecorder>> open(const std::filesystem::path& path,
                                                     std::span<const RecordChannel> channels,
                                                     std::size_t queue_capacity = 4096);
-  ~McapRecorder();  // close()
+  ~McapRecorder();  // without close(): stops the thread and deletes the partial file
   McapRecorder(const McapRecorder&) = delete;
   McapRecorder& operator=(const McapRecorder&) = delete;
 
@@ -55,8 +62,9 @@ class McapRecorder {
   bool record(std::size_t channel_index, std::uint64_t log_time_ns,
               std::shared_ptr<const std::string> payload);
 
-  /// Writes what is queued, finishes the file (summary, index, footer) and stops the thread.
-  /// Idempotent; the error of a failed recording, else ok.
+  /// Writes what is queued, finishes the file (summary, index, footer), stops the thread and
+  /// renames the file to path(). Idempotent; the error of a failed recording (the unfinished
+  /// file is then left under its partial name, which the error names), else ok.
   Status close();
 
   /// True once a write failed (the recording stopped); stats().error says why.
@@ -74,7 +82,9 @@ class McapRecorder {
   void run();
   void fail(const Status& s);
 
-  std::filesystem::path path_;
+  void stop_thread();
+
+  std::filesystem::path path_, partial_path_;
   record::McapWriter writer_;
   std::vector<std::uint16_t> channel_ids_;
   std::vector<std::uint32_t> sequence_;

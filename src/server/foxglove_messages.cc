@@ -81,25 +81,26 @@ std::optional<json> foxglove_compressed_image(std::uint64_t ns, const char* fram
               {"data", base64(jpeg.data(), jpeg.size())}};
 }
 
-json foxglove_camera_calibration(std::uint64_t ns, const char* frame_id, const StereoRig& rig,
-                                 Eye eye) {
+std::optional<json> foxglove_camera_calibration(std::uint64_t ns, const char* frame_id,
+                                                const StereoRig& rig, Eye eye) {
   const cv::Matx33d& K = rig.K(eye);
   std::vector<double> D;
   const cv::Mat& d = rig.D(eye);
   for (int i = 0; i < static_cast<int>(d.total()); ++i) D.push_back(d.at<double>(i));
+  if (D.size() > 8) return std::nullopt;
   const bool rational = D.size() > 5;
   D.resize(rational ? 8 : 5, 0.0);
   const std::vector<double> P = {K(0, 0), K(0, 1), K(0, 2), 0.0,     K(1, 0), K(1, 1),
                                  K(1, 2), 0.0,     K(2, 0), K(2, 1), K(2, 2), 0.0};
-  return {{"timestamp", foxglove_time(ns)},
-          {"frame_id", frame_id},
-          {"width", rig.image_size().width},
-          {"height", rig.image_size().height},
-          {"distortion_model", rational ? "rational_polynomial" : "plumb_bob"},
-          {"D", D},
-          {"K", row_major(K)},
-          {"R", row_major(cv::Matx33d::eye())},
-          {"P", P}};
+  return json{{"timestamp", foxglove_time(ns)},
+              {"frame_id", frame_id},
+              {"width", rig.image_size().width},
+              {"height", rig.image_size().height},
+              {"distortion_model", rational ? "rational_polynomial" : "plumb_bob"},
+              {"D", D},
+              {"K", row_major(K)},
+              {"R", row_major(cv::Matx33d::eye())},
+              {"P", P}};
 }
 
 json foxglove_image_annotations(std::uint64_t ns, const StereoRig& rig,

@@ -42,9 +42,10 @@ std::optional<nlohmann::json> foxglove_compressed_image(std::uint64_t ns, const 
 /// foxglove.CameraCalibration of one eye of the rig as it delivers its images: raw (distorted)
 /// images, so K and D are the eye's, R is the identity and P = [K | 0] in the eye's own frame
 /// (E for the left eye, F for the right; /tf places them). plumb_bob for OpenCV's 5 coefficients
-/// (fewer are padded with zeros), rational_polynomial for 8.
-nlohmann::json foxglove_camera_calibration(std::uint64_t ns, const char* frame_id,
-                                           const StereoRig& rig, Eye eye);
+/// (fewer are padded with zeros), rational_polynomial for 8; nothing for OpenCV's 12- and
+/// 14-coefficient models (thin prism, tilt), which Foxglove cannot draw.
+std::optional<nlohmann::json> foxglove_camera_calibration(std::uint64_t ns, const char* frame_id,
+                                                          const StereoRig& rig, Eye eye);
 
 /// What the left image's overlay shows, all in the left eye's pixels.
 struct ImageOverlay {

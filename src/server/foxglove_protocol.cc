@@ -142,8 +142,7 @@ bool FoxglovePacer::tick(Clock::time_point now) {
 
 bool FoxglovePacer::due(int channel) const {
   if (foxglove_camera_channel(channel)) return camera_due_;
-  if (channel == kFoxgloveLeftCalibrationChannel || channel == kFoxgloveRightCalibrationChannel ||
-      channel == kFoxgloveSceneChannel) {
+  if (channel == kFoxgloveLeftCalibrationChannel || channel == kFoxgloveRightCalibrationChannel) {
     return slow_due_;
   }
   return true;

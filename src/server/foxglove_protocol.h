@@ -49,7 +49,7 @@ constexpr bool foxglove_camera_channel(int id) {
 }
 
 /// When a Foxglove subscriber (a WebSocket session, or the recording) is sent what: every
-/// channel at 20 Hz, the camera channels at 5 Hz, the calibrations and the scene once a second;
+/// channel at 20 Hz, the camera channels at 5 Hz, the calibrations once a second;
 /// a message that carries a sequence number (a frame's, a robot sample's) once per
 /// subscription. Pacing starts at the first start(): everything is due at once then.
 class FoxglovePacer {

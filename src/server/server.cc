@@ -163,6 +163,17 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   }
   FoxglovePacer recorder_pacer;
   bool recorder_failure_reported = false;
+  /// A Foxglove message: its stamp (ns since the epoch) and JSON.
+  struct FoxMessage {
+    std::uint64_t ns = 0;
+    std::string payload;
+  };
+  /// The last encoded image of each eye and the frame it shows (JPEG once per frame).
+  std::array<std::optional<FoxMessage>, 2> image_cache;
+  std::array<std::uint64_t, 2> image_cache_seq{~0ULL, ~0ULL};
+  /// The scene's version: a new one when the needle's tracking starts or stops.
+  std::uint64_t scene_version = 0;
+  bool scene_tracked = false;
   /// Handles one JSON-RPC request; returns the response now, or nothing when it will come
   /// later (a command queued for the task thread). `session` may be null (HTTP).
   std::optional<nlohmann::json> handle_rpc(const std::shared_ptr<Session>& session,
@@ -931,35 +942,61 @@ void Server::Impl::on_tick() {
     return text;
   };
   // Foxglove messages per channel, built lazily, once per tick: the payload and its stamp (ns
-  // since the epoch: the capture time of the frame it shows, the robot's measurement time), the
-  // sequence number of what it shows when it must reach a subscriber only once, or nothing while
-  // there is nothing valid to publish (no frame yet, the needle not tracked).
-  struct FoxMessage {
-    std::uint64_t ns = 0;
-    std::optional<std::uint64_t> seq;
-    std::string payload;
-  };
+  // since the epoch: the capture time of the frame it shows, the robot's measurement time), or
+  // nothing while there is nothing valid to publish (no frame yet, the needle not tracked).
+  // fox_seq: the sequence number of what a channel shows when a subscriber must get it only
+  // once (a frame, a robot sample, a scene version), asked before anything is built or encoded.
   std::map<int, std::optional<FoxMessage>> fox_built;
   const pipeline::FrameSnapshot& shown = perceived.frame;
   const PerceptionOutput& shown_out = perceived.perception.output;
   const std::uint64_t shown_ns = wall_ns_of(shown.capture_stamp);
   const bool shown_pose =
       perceived.perception.valid && shown_out.needle.state != NeedleTrackState::kLost;
+  if (shown_pose != scene_tracked) {
+    scene_tracked = shown_pose;
+    ++scene_version;  // the needle appears in or leaves the scene now, not at the next second
+  }
+  const std::uint64_t now_ns = wall_ns_of(pipeline::monotonic_now());
+  const auto fox_seq = [&](int channel) -> std::optional<std::uint64_t> {
+    switch (channel) {
+      case kFoxgloveImageChannel:
+      case kFoxgloveRightImageChannel:
+      case kFoxgloveAnnotationsChannel:
+      case kFoxgloveNeedlePoseChannel:
+      case kFoxgloveNeedleChannel:
+        return shown.seq;
+      case kFoxgloveToolPoseChannel:
+        return robot.seq;  // only sent while fresh, so a new sample always comes with a new seq
+      case kFoxgloveSceneChannel:
+        // A new version when tracking starts or stops, and once a second for late joiners
+        // and for seeking in a recording.
+        return (scene_version << 32) | (now_ns / 1000000000ULL & 0xffffffffULL);
+      default:
+        return std::nullopt;  // /robot/joints included: its stale flag and counters change
+                              // without a new sample
+    }
+  };
   auto fox_message = [&](int channel) -> const std::optional<FoxMessage>& {
     if (auto it = fox_built.find(channel); it != fox_built.end()) return it->second;
     std::optional<FoxMessage> m;
-    const auto make = [&](std::uint64_t ns, std::optional<std::uint64_t> seq,
-                          const nlohmann::json& j) {
-      m = FoxMessage{ns, seq, j.dump()};
+    const auto make = [&](std::uint64_t ns, const nlohmann::json& j) {
+      m = FoxMessage{ns, j.dump()};
     };
     switch (channel) {
       case kFoxgloveImageChannel:
       case kFoxgloveRightImageChannel: {
+        // Encoded once per frame, whichever subscriber's tick asks first.
         const bool left = channel == kFoxgloveImageChannel;
-        if (auto j = foxglove_compressed_image(shown_ns, left ? "E" : "F",
-                                               left ? shown.left : shown.right)) {
-          make(shown_ns, shown.seq, *j);
+        std::optional<FoxMessage>& cached = image_cache[left ? 0 : 1];
+        if (image_cache_seq[left ? 0 : 1] != shown.seq || !cached) {
+          image_cache_seq[left ? 0 : 1] = shown.seq;
+          cached.reset();
+          if (auto j = foxglove_compressed_image(shown_ns, left ? "E" : "F",
+                                                 left ? shown.left : shown.right)) {
+            cached = FoxMessage{shown_ns, j->dump()};
+          }
         }
+        m = cached;
         break;
       }
       case kFoxgloveAnnotationsChannel: {
@@ -970,22 +1007,23 @@ void Server::Impl::on_tick() {
           overlay.X_EN = &shown_out.needle.X_EN;
           overlay.needle = context.needle;
         }
-        make(shown_ns, shown.seq, foxglove_image_annotations(shown_ns, *context.rig, overlay));
+        make(shown_ns, foxglove_image_annotations(shown_ns, *context.rig, overlay));
         break;
       }
       case kFoxgloveLeftCalibrationChannel:
       case kFoxgloveRightCalibrationChannel: {
         if (context.rig == nullptr) break;
         const bool left = channel == kFoxgloveLeftCalibrationChannel;
-        const std::uint64_t ns = wall_ns();
-        make(ns, std::nullopt,
-             foxglove_camera_calibration(ns, left ? "E" : "F", *context.rig,
-                                         left ? Eye::kLeft : Eye::kRight));
+        const std::uint64_t ns = now_ns;
+        if (auto j = foxglove_camera_calibration(ns, left ? "E" : "F", *context.rig,
+                                                 left ? Eye::kLeft : Eye::kRight)) {
+          make(ns, *j);
+        }
         break;
       }
       case kFoxgloveTfChannel: {
         // The fixed transforms now; the arm's at its measurement, the needle's at its frame.
-        const std::uint64_t ns = wall_ns();
+        const std::uint64_t ns = now_ns;
         nlohmann::json tfs = nlohmann::json::array();
         tfs.push_back(foxglove_transform(ns, "R", "W", context.X_RW));
         tfs.push_back(foxglove_transform(ns, "R", "E", context.X_RE));
@@ -1001,26 +1039,25 @@ void Server::Impl::on_tick() {
         }
         if (shown_pose)
           tfs.push_back(foxglove_transform(shown_ns, "E", "N", shown_out.needle.X_EN));
-        make(ns, std::nullopt, {{"transforms", tfs}});
+        make(ns, {{"transforms", tfs}});
         break;
       }
       case kFoxgloveNeedlePoseChannel:
         if (shown_pose) {
-          make(shown_ns, shown.seq,
+          make(shown_ns,
                foxglove_pose_in_frame(shown_ns, "R", context.X_RE * shown_out.needle.X_EN));
         }
         break;
       case kFoxgloveSceneChannel: {
         if (context.needle == nullptr) break;
-        const std::uint64_t ns = wall_ns();
-        make(ns, std::nullopt,
-             foxglove_scene_update(ns, runner.planes_R(), *context.needle, shown_pose));
+        const std::uint64_t ns = now_ns;
+        make(ns, foxglove_scene_update(ns, runner.planes_R(), *context.needle, shown_pose));
         break;
       }
       case kFoxgloveGraspPlanChannel:
         if (task.telemetry.plan) {
           const std::uint64_t ns = wall_ns_of(task.stamp);
-          make(ns, std::nullopt, foxglove_pose_in_frame(ns, "R", task.telemetry.plan->X_RT_grasp));
+          make(ns, foxglove_pose_in_frame(ns, "R", task.telemetry.plan->X_RT_grasp));
         }
         break;
       case kFoxgloveToolPoseChannel:
@@ -1031,23 +1068,20 @@ void Server::Impl::on_tick() {
             X_RT.translation() += task.telemetry.tool_correction_R;
           }
           const std::uint64_t ns = wall_ns_of(robot.stamp);
-          make(ns, robot.seq, foxglove_pose_in_frame(ns, "R", X_RT));
+          make(ns, foxglove_pose_in_frame(ns, "R", X_RT));
         }
         break;
       case kFoxgloveRobotChannel:
-        make(wall_ns_of(robot.stamp), robot.seq, robot_json(context, robot));
+        make(wall_ns_of(robot.stamp), robot_json(context, robot));
         break;
       case kFoxgloveTaskChannel:
-        make(wall_ns_of(task.stamp), std::nullopt, task_json(task));
+        make(wall_ns_of(task.stamp), task_json(task));
         break;
       case kFoxgloveNeedleChannel:
-        if (perception.valid) {
-          make(wall_ns_of(perception.output.capture_stamp), perception.output.seq,
-               needle_json(context, perception));
-        }
+        if (perceived.perception.valid) make(shown_ns, needle_json(context, perceived.perception));
         break;
       case kFoxgloveTimingChannel:
-        make(wall_ns(), std::nullopt, timing_json(runner.timing()));
+        make(now_ns, timing_json(runner.timing()));
         break;
       default:
         break;
@@ -1060,9 +1094,9 @@ void Server::Impl::on_tick() {
       for (const auto& [sid, channel] : s->fox_subscriptions) {
         if (channel == kFoxgloveLogChannel) continue;  // sent with the events
         if (!s->fox_pacer.due(channel)) continue;
+        if (const auto seq = fox_seq(channel); seq && !s->fox_pacer.fresh(sid, *seq)) continue;
         const std::optional<FoxMessage>& m = fox_message(channel);
         if (!m) continue;
-        if (m->seq && !s->fox_pacer.fresh(sid, *m->seq)) continue;  // sent already
         s->send(std::make_shared<const std::string>(foxglove_message_data(sid, m->ns, m->payload)),
                 true, true);
       }
@@ -1080,9 +1114,10 @@ void Server::Impl::on_tick() {
   if (config.recorder != nullptr && !config.recorder->failed() && recorder_pacer.tick(now)) {
     for (const FoxgloveChannel& c : foxglove_channels()) {
       if (c.id == kFoxgloveLogChannel || !recorder_pacer.due(c.id)) continue;
+      const auto seq = fox_seq(c.id);
+      if (seq && !recorder_pacer.fresh(static_cast<std::uint32_t>(c.id), *seq)) continue;
       const std::optional<FoxMessage>& m = fox_message(c.id);
       if (!m) continue;
-      if (m->seq && !recorder_pacer.fresh(static_cast<std::uint32_t>(c.id), *m->seq)) continue;
       config.recorder->record(static_cast<std::size_t>(c.id - 1), m->ns,
                               std::make_shared<const std::string>(m->payload));
     }
@@ -1097,7 +1132,7 @@ void Server::Impl::on_tick() {
             "event",
             {{"type", "log"}, {"stamp", wall_seconds()}, {"level", "error"}, {"message", why}})
             .dump());
-    const std::uint64_t ns = wall_ns();
+    const std::uint64_t ns = wall_ns_of(pipeline::monotonic_now());
     const std::string log = foxglove_log(ns, "error", why).dump();
     for (const auto& s : live) {
       if (!s->foxglove()) {

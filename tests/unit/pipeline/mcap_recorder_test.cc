@@ -10,6 +10,7 @@
 
 #include <catch2/catch.hpp>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <string>
 #include <thread>
@@ -66,7 +67,7 @@ TEST_CASE("recorder: what is queued is written, by channel, and the file finishe
   // Closed: nothing more is taken, and closing again is fine.
   CHECK_FALSE(r->record(0, 2, payload(1)));
   CHECK(r->close().is_ok());
-  std::filesystem::remove(path);
+  std::filesystem::remove_all(path.parent_path());
 }
 
 TEST_CASE("recorder: a full queue drops and counts, and never blocks the producer",
@@ -84,7 +85,7 @@ TEST_CASE("recorder: a full queue drops and counts, and never blocks the produce
   CHECK(st.dropped > 0);
   CHECK(st.queued + st.dropped == 2000);
   CHECK(st.written == st.queued);
-  std::filesystem::remove(path);
+  std::filesystem::remove_all(path.parent_path());
 }
 
 TEST_CASE("recorder: a failed write stops the recording and says why", "[pipeline][record]") {
@@ -120,11 +121,42 @@ TEST_CASE("recorder: a failed write stops the recording and says why", "[pipelin
   CHECK(closed.message() == st.error);
   CHECK(st.error.find(path.string()) != std::string::npos);
   CHECK_FALSE(r->record(0, 1, big));  // stopped: dropped
-  std::filesystem::remove(path);
+  // The unfinished file stays under its partial name (the error names it), not at `path`.
+  CHECK_FALSE(std::filesystem::exists(path));
+  CHECK(st.error.find(".partial") != std::string::npos);
+  std::filesystem::remove_all(path.parent_path());
 }
 
 TEST_CASE("recorder: a path that cannot be created is an error naming it", "[pipeline][record]") {
   const auto opened = McapRecorder::open("/nonexistent-dir/x.mcap", kChannels);
   REQUIRE_FALSE(opened.is_ok());
   CHECK(opened.status().message().find("/nonexistent-dir/x.mcap") != std::string::npos);
+}
+
+TEST_CASE("recorder: a recording never closed leaves an earlier file at its path untouched",
+          "[pipeline][record]") {
+  const std::filesystem::path path = temp_file("kept.mcap");
+  {
+    std::FILE* f = std::fopen(path.c_str(), "wb");
+    REQUIRE(f != nullptr);
+    std::fputs("an earlier recording", f);
+    std::fclose(f);
+  }
+  {
+    auto opened = McapRecorder::open(path, kChannels);
+    REQUIRE(opened.is_ok());
+    std::unique_ptr<McapRecorder> r = std::move(opened).value();
+    CHECK(r->record(0, 1, payload(1)));
+    // Destroyed without close(), as when `run` fails to start after opening it.
+  }
+  CHECK(std::filesystem::file_size(path) == std::string("an earlier recording").size());
+  for (const auto& entry : std::filesystem::directory_iterator(path.parent_path())) {
+    CHECK(entry.path().extension() != ".partial");
+  }
+  // Closed, the new recording replaces it.
+  auto opened = McapRecorder::open(path, kChannels);
+  REQUIRE(opened.is_ok());
+  REQUIRE(opened.value()->close().is_ok());
+  CHECK(std::filesystem::file_size(path) > std::string("an earlier recording").size());
+  std::filesystem::remove_all(path.parent_path());
 }

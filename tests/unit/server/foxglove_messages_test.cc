@@ -69,7 +69,9 @@ TEST_CASE("foxglove messages: an image is a JPEG, and nothing before the first f
 
 TEST_CASE("foxglove messages: the calibration is the eye's raw camera", "[server][foxglove]") {
   const StereoRig rig = test_rig();
-  const nlohmann::json c = foxglove_camera_calibration(3, "E", rig, Eye::kLeft);
+  const auto calibration = foxglove_camera_calibration(3, "E", rig, Eye::kLeft);
+  REQUIRE(calibration.has_value());
+  const nlohmann::json& c = *calibration;
   CHECK(c["frame_id"] == "E");
   CHECK(c["width"] == 640);
   CHECK(c["height"] == 480);
@@ -79,9 +81,12 @@ TEST_CASE("foxglove messages: the calibration is the eye's raw camera", "[server
   CHECK(c["R"] == nlohmann::json({1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}));
   CHECK(c["P"] ==
         nlohmann::json({800.0, 0.0, 320.0, 0.0, 0.0, 805.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0}));
-  const nlohmann::json r = foxglove_camera_calibration(3, "F", test_rig(8), Eye::kRight);
-  CHECK(r["distortion_model"] == "rational_polynomial");
-  CHECK(r["D"].size() == 8);
+  const auto r = foxglove_camera_calibration(3, "F", test_rig(8), Eye::kRight);
+  REQUIRE(r.has_value());
+  CHECK((*r)["distortion_model"] == "rational_polynomial");
+  CHECK((*r)["D"].size() == 8);
+  // Thin-prism (12) and tilted (14) models: Foxglove has no such distortion model.
+  CHECK_FALSE(foxglove_camera_calibration(3, "F", test_rig(12), Eye::kRight).has_value());
 }
 
 TEST_CASE("foxglove messages: the overlay shows the markers found and the projected arc",

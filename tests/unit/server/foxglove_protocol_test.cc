@@ -146,7 +146,7 @@ TEST_CASE("foxglove: errors are printable ASCII", "[server][foxglove]") {
   for (const char c : message) CHECK((c >= 0x20 && c < 0x7f));
 }
 
-TEST_CASE("foxglove: the pacer sends at 20 Hz, cameras at 5 Hz, calibrations and the scene at 1 Hz",
+TEST_CASE("foxglove: the pacer sends at 20 Hz, cameras at 5 Hz, calibrations at 1 Hz",
           "[server][foxglove]") {
   using namespace std::chrono_literals;
   FoxglovePacer pacer;
@@ -161,12 +161,13 @@ TEST_CASE("foxglove: the pacer sends at 20 Hz, cameras at 5 Hz, calibrations and
   REQUIRE(pacer.tick(t0 + 50ms));
   CHECK(pacer.due(kFoxgloveRobotChannel));
   CHECK_FALSE(pacer.due(kFoxgloveRightImageChannel));
-  CHECK_FALSE(pacer.due(kFoxgloveSceneChannel));
+  CHECK_FALSE(pacer.due(kFoxgloveLeftCalibrationChannel));
+  CHECK(pacer.due(kFoxgloveSceneChannel));  // the scene is deduplicated by version instead
   REQUIRE(pacer.tick(t0 + 200ms));
   CHECK(pacer.due(kFoxgloveAnnotationsChannel));
   CHECK_FALSE(pacer.due(kFoxgloveRightCalibrationChannel));
   REQUIRE(pacer.tick(t0 + 1000ms));
-  CHECK(pacer.due(kFoxgloveSceneChannel));
+  CHECK(pacer.due(kFoxgloveLeftCalibrationChannel));
   pacer.start(t0 + 1h);  // started already: unchanged
   CHECK(pacer.tick(t0 + 1050ms));
 }
