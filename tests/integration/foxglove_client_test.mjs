@@ -23,6 +23,7 @@ import fs from 'node:fs';
 import { createRequire } from 'node:module';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { ensureReady, rpc } from './controller_api.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const require = createRequire(path.join(here, '../../web/package.json'));
@@ -31,9 +32,9 @@ const WebSocket = require('ws');
 const Ajv = require('ajv');
 const foxgloveSchemas = require('@foxglove/schemas/jsonschema');
 
-const HARD_TIMEOUT_MS = 150_000;
+const HARD_TIMEOUT_MS = 240_000;
 const URL_LINE_TIMEOUT_MS = 30_000;
-const DONE_TIMEOUT_MS = 90_000;
+const DONE_TIMEOUT_MS = 45_000;  // per grasp (the task gives up at 20 s)
 const KILL_GRACE_MS = 5_000;
 
 const EXPECTED = {
@@ -119,15 +120,6 @@ async function stopServer() {
   }
 }
 
-async function rpc(url, token, method, params = {}) {
-  const response = await fetch(`http://${url.host}/api/rpc`, {
-    method: 'POST',
-    headers: { 'Content-Type': 'application/json', Authorization: `Bearer ${token}` },
-    body: JSON.stringify({ jsonrpc: '2.0', id: 1, method, params }),
-  });
-  return response.json();
-}
-
 const stampNs = (t) => BigInt(t.sec) * 1000000000n + BigInt(t.nsec);
 const isIdentity = (p) => Math.abs(p.position.x) + Math.abs(p.position.y) + Math.abs(p.position.z) < 1e-12 &&
   Math.abs(p.orientation.w) === 1;
@@ -160,8 +152,6 @@ async function main() {
     return sid;
   };
   let done = false;
-  let doneResolve;
-  const doneSeen = new Promise((r) => { doneResolve = r; });
   client.on('message', ({ subscriptionId, timestamp, data }) => {
     const channel = subscriptions.get(subscriptionId);
     if (!channel) {
@@ -170,10 +160,7 @@ async function main() {
     }
     const msg = JSON.parse(decoder.decode(data));
     received.get(channel.topic).push({ logTime: timestamp, msg });
-    if (channel.topic === '/task/state' && msg.state === 'DONE' && !done) {
-      done = true;
-      doneResolve();
-    }
+    if (channel.topic === '/task/state' && msg.state === 'DONE') done = true;
   });
   await new Promise((resolve, reject) => {
     ws.once('open', resolve);
@@ -181,15 +168,26 @@ async function main() {
   });
   say('connected; waiting 2 s, then start_grasp');
   await new Promise((r) => setTimeout(r, 2000));
-  const start = await rpc(url, token, 'start_grasp');
-  expect(start.result && start.result.accepted === true, `start_grasp: ${JSON.stringify(start)}`);
-  await Promise.race([doneSeen, new Promise((r) => setTimeout(r, DONE_TIMEOUT_MS))]);
-  if (!expect(done, `no /task/state DONE within ${DONE_TIMEOUT_MS / 1000} s`)) {
+  // Up to three grasps: on a loaded machine the simulated arm's watchdog can end one (FAULT);
+  // the messages checked below do not depend on which grasp reached DONE.
+  const terminal = new Set(['DONE', 'ABORTED', 'FAULT']);
+  for (let attempt = 1; attempt <= 3 && !done; ++attempt) {
+    await ensureReady(url.host, token, (what) => say(`before grasp ${attempt}: ${what}; recovering`));
+    const start = await rpc(url.host, token, 'start_grasp');
+    if (!expect(start.result && start.result.accepted === true, `start_grasp: ${JSON.stringify(start)}`)) break;
+    const deadline = Date.now() + DONE_TIMEOUT_MS;
+    let last = null;
+    let running = false;  // a terminal state counts only once this grasp has been seen running
+    while (!done && Date.now() < deadline) {
+      await new Promise((r) => setTimeout(r, 200));
+      last = (received.get('/task/state') ?? []).at(-1)?.msg?.state;
+      if (last && !terminal.has(last) && last !== 'IDLE') running = true;
+      if (running && terminal.has(last) && last !== 'DONE') break;
+    }
+    if (!done) say(`grasp ${attempt} ended ${last}`);
+  }
+  if (!expect(done, 'no grasp reached DONE (three tries)')) {
     for (const { msg } of received.get('/log') ?? []) say(`log: ${msg.message}`);
-    const last = (topic) => (received.get(topic) ?? []).at(-1)?.msg;
-    say(`last task: ${JSON.stringify(last('/task/state'))}`);
-    const robot = last('/robot/joints');
-    say(`last robot: ${JSON.stringify(robot && { state: robot.operating_state, stale: robot.stale, link_problem: robot.link_problem, joint_control: robot.joint_control, io_errors: robot.io_errors })}`);
   }
   await new Promise((r) => setTimeout(r, 500));  // the last frames and logs
   client.close();

@@ -13,6 +13,7 @@ import { spawn, spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { ensureReady, rpc } from './controller_api.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const READER = path.join(here, 'mcap_reader_check.mjs');
@@ -84,12 +85,8 @@ async function recordGrasp() {
       'the URL line');
     const url = new URL(urlLine.url);
     const token = new URLSearchParams(url.hash.slice(1)).get('token');
-    const response = await fetch(`http://${url.host}/api/rpc`, {
-      method: 'POST',
-      headers: { 'Content-Type': 'application/json', Authorization: `Bearer ${token}` },
-      body: JSON.stringify({ jsonrpc: '2.0', id: 1, method: 'start_grasp', params: {} }),
-    });
-    const started = await response.json();
+    await ensureReady(url.host, token, (what) => say(`before the grasp: ${what}; recovering`));
+    const started = await rpc(url.host, token, 'start_grasp');
     expect(started.result && started.result.accepted, `start_grasp: ${JSON.stringify(started)}`);
     await new Promise((r) => setTimeout(r, RECORD_MS));
     const status = await (await fetch(`http://${url.host}/api/status`)).json();
