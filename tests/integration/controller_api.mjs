@@ -1,7 +1,21 @@
-// What the node integration tests share: JSON-RPC over POST /api/rpc with the token, and
+// What the node integration tests share: progress lines and collected failures, JSON-RPC over
+// POST /api/rpc with the token, and
 // bringing the simulated arm back to ENABLED and homed when it is found otherwise (its 30 ms
 // watchdog trips when the process is descheduled on a loaded machine: the same recovery as
 // api_protocol_test.py's ensure_ready, through the API a user has).
+
+/// `say(msg)` prints a line stamped with the seconds since the test started; `expect(ok, what)`
+/// records `what` as a failure unless `ok`, and returns `ok`; `failures` holds them.
+export function checker() {
+  const t0 = Date.now();
+  const failures = [];
+  const say = (msg) => console.log(`[${((Date.now() - t0) / 1000).toFixed(2)} s] ${msg}`);
+  const expect = (ok, what) => {
+    if (!ok) failures.push(what);
+    return ok;
+  };
+  return { say, expect, failures };
+}
 
 export async function rpc(host, token, method, params = {}) {
   const response = await fetch(`http://${host}/api/rpc`, {

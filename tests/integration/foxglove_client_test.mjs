@@ -23,7 +23,7 @@ import fs from 'node:fs';
 import { createRequire } from 'node:module';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { ensureReady, rpc } from './controller_api.mjs';
+import { checker, ensureReady, rpc } from './controller_api.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const require = createRequire(path.join(here, '../../web/package.json'));
@@ -55,13 +55,7 @@ const EXPECTED = {
   '/tool/pose': 'foxglove.PoseInFrame',
 };
 
-const t0 = Date.now();
-const say = (msg) => console.log(`[${((Date.now() - t0) / 1000).toFixed(2)} s] ${msg}`);
-const failures = [];
-const expect = (ok, what) => {
-  if (!ok) failures.push(what);
-  return ok;
-};
+const { say, expect, failures } = checker();
 
 let serverCmd = null;
 for (let i = 2; i < process.argv.length; i++) {

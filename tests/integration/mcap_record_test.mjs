@@ -13,7 +13,7 @@ import { spawn, spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { ensureReady, rpc } from './controller_api.mjs';
+import { checker, ensureReady, rpc } from './controller_api.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const READER = path.join(here, 'mcap_reader_check.mjs');
@@ -22,13 +22,7 @@ const EXIT_TIMEOUT_MS = 15_000;
 const RECORD_MS = 4_000;  // into the grasp (it takes 3-4 s on the simulated arm)
 const CHANNELS = 15;      // every Foxglove channel
 
-const t0 = Date.now();
-const say = (msg) => console.log(`[${((Date.now() - t0) / 1000).toFixed(2)} s] ${msg}`);
-const failures = [];
-const expect = (ok, what) => {
-  if (!ok) failures.push(what);
-  return ok;
-};
+const { say, expect, failures } = checker();
 
 const args = { binary: null, out: null };
 for (let i = 2; i < process.argv.length; i++) {
