@@ -15,12 +15,7 @@ SimCamera::SimCamera(SceneConfig scene, const StereoRig& rig, const SyntheticSou
   camera_.width_px = rig_.image_size().width;
   camera_.height_px = rig_.image_size().height;
   make_scene(Timestamp{0});
-  for (const WorkspacePlane& p : scene_->planes_R()) {
-    const Vector3 u = p.X_AB.linear().col(0) * p.width_m;
-    const Vector3 v = p.X_AB.linear().col(1) * p.height_m;
-    const Vector3 o = p.X_AB.translation();
-    planes_R_.push_back({o, o + u, o + u + v, o + v});
-  }
+  planes_R_ = board_corners(scene_->planes_R());
 }
 
 SimCamera::~SimCamera() = default;

@@ -95,4 +95,15 @@ double Workspace::clearance(const Vector3& p_W) const {
   return best;
 }
 
+std::vector<std::array<Vector3, 4>> board_corners(const std::vector<WorkspacePlane>& planes) {
+  std::vector<std::array<Vector3, 4>> out;
+  for (const WorkspacePlane& p : planes) {
+    const Vector3 u = p.X_AB.linear().col(0) * p.width_m;
+    const Vector3 v = p.X_AB.linear().col(1) * p.height_m;
+    const Vector3 o = p.X_AB.translation();
+    out.push_back({o, o + u, o + u + v, o + v});
+  }
+  return out;
+}
+
 }  // namespace needlepick::firmware_sim

@@ -9,6 +9,7 @@
 // along x_B and y_B, square (0, 0) touching W's origin, dark when i + j is even.
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -59,6 +60,9 @@ struct WorkspacePlane {
   /// Colour of square (i, j): dark when i + j is even.
   static bool is_dark(int i, int j) { return (i + j) % 2 == 0; }
 };
+
+/// Each board's four corners (origin, +x, +x+y, +y), in the frame the planes are given in.
+std::vector<std::array<Vector3, 4>> board_corners(const std::vector<WorkspacePlane>& planes);
 
 /// The boards of the workspace.
 class Workspace {

@@ -1,7 +1,10 @@
 #include "app/evaluate_command.h"
 
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <limits>
 
@@ -19,10 +22,10 @@ namespace needlepick::app {
 namespace {
 
 nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
-  const Arguments args(
-      raw,
-      {"trials", "seed", "config", "out", "jobs", "task", "vision", "scene", "camera", "faults"},
-      {"no-compare"});
+  const Arguments args(raw,
+                       {"trials", "seed", "config", "out", "jobs", "task", "vision", "scene",
+                        "camera", "faults", "record"},
+                       {"no-compare"});
   evaluation::EvaluationOptions options;
   options.trials = static_cast<int>(args.integer("trials", options.trials, 1, 100000));
   options.seed =
@@ -35,6 +38,27 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
     } catch (const std::invalid_argument& e) {
       throw usage_error(std::string("--faults: ") + e.what());
     }
+  }
+
+  if (const auto dir = args.optional("record")) {
+    // Checked before any trial runs: a folder that cannot be written ends the command.
+    options.record_dir = *dir;
+    std::error_code ec;
+    std::filesystem::create_directories(options.record_dir, ec);
+    if (ec)
+      throw CliError("io", "--record: cannot create folder '" + *dir + "': " + ec.message(), 1);
+    const std::filesystem::path probe = options.record_dir / ".needlepick-write-check";
+    if (std::FILE* f = std::fopen(probe.c_str(), "wb")) {
+      std::fclose(f);
+      std::filesystem::remove(probe, ec);
+    } else {
+      throw CliError("io",
+                     "--record: cannot write in folder '" + *dir + "': " + std::strerror(errno), 1);
+    }
+    options.record_epoch_ns =
+        static_cast<std::uint64_t>(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                       std::chrono::system_clock::now().time_since_epoch())
+                                       .count());
   }
 
   const SystemConfig cfg =
@@ -85,6 +109,27 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
               << "\n";
   };
   nlohmann::json results = evaluation::evaluate(setup, options, progress);
+  if (!options.record_dir.empty()) {
+    // Every trial's file, or why it could not be written.
+    int files = 0, failed = 0;
+    const auto count = [&](const nlohmann::json& trials) {
+      for (const nlohmann::json& t : trials) {
+        if (!t.contains("recording")) continue;
+        if (t["recording"].is_string()) {
+          ++files;
+        } else {
+          ++failed;
+        }
+      }
+    };
+    count(results["trial_results"]);
+    if (results.contains("tool_loop_off")) count(results["tool_loop_off"]["trial_results"]);
+    if (results.contains("faults")) {
+      for (const auto& [kind, f] : results["faults"].items()) count(f["trial_results"]);
+    }
+    results["recordings"] = {
+        {"dir", options.record_dir.string()}, {"files", files}, {"failed", failed}};
+  }
   results["wall_time_s"] =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   results["jobs"] = options.jobs;
@@ -102,14 +147,16 @@ std::vector<Subcommand> evaluate_commands() {
       {"evaluate",
        "needlepick evaluate [--trials N] [--seed S] [--config FILE] [--out DIR] [--jobs N] "
        "[--no-compare] [--faults LIST|all] [--task FILE] [--vision FILE] "
-       "[--scene FILE] [--camera FILE]",
+       "[--scene FILE] [--camera FILE] [--record DIR]",
        "The paper's protocol in lock-step simulation: per trial the assistant moves the needle "
        "to a random pose and holds it; the tool follows, approaches, grasps and returns. Runs "
        "every trial with the tool loop on and (unless --no-compare) off; --faults runs N more "
        "trials per fault kind (occlusion, marker_lost, frame_drop, freeze, latency, desync, "
        "kinematic_bias, needle_moves) and reports them under \"faults\"; prints the aggregate "
        "and per-trial results; --out DIR writes report.md, report.json and SVG plots. Progress "
-       "on stderr. Defaults: 40 trials, seed 1, the simulated system config, 1 job.",
+       "on stderr. --record DIR writes one MCAP file per trial (the live Foxglove channels, on the "
+       "simulated clock), named in each trial's result. Defaults: 40 trials, seed 1, the "
+       "simulated system config, 1 job.",
        evaluate_command},
   };
 }

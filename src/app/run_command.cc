@@ -23,6 +23,7 @@
 #include "pipeline/realtime_runner.h"
 #include "robot_io/robot_io_factory.h"
 #include "robot_io/sim_robot_io.h"
+#include "server/foxglove_channels.h"
 #include "server/server.h"
 
 #include <boost/asio.hpp>

@@ -41,6 +41,20 @@ bool robot_ready(const RobotState& s) {
 
 }  // namespace
 
+const char* task_event_level(TaskState to) {
+  if (to == TaskState::kFault) return "error";
+  if (to == TaskState::kAborted) return "warning";
+  return "info";
+}
+
+std::string task_event_text(const TaskEvent& e) {
+  if (e.from != e.to) {
+    return std::string(task_state_name(e.from)) + " -> " + std::string(task_state_name(e.to)) +
+           " (" + e.reason + ")";
+  }
+  return e.reason + (e.detail.empty() ? "" : ": " + e.detail);
+}
+
 std::string_view task_state_name(TaskState s) {
   switch (s) {
     case TaskState::kIdle:

@@ -74,6 +74,11 @@ struct TaskEvent {
   std::string detail;
 };
 
+/// How serious an event entering `to` is: "error" (FAULT), "warning" (ABORTED), else "info".
+const char* task_event_level(TaskState to);
+/// One line for a log: "FROM -> TO (reason)" for a transition, else "reason: detail".
+std::string task_event_text(const TaskEvent& e);
+
 struct TaskInput {
   Timestamp now{0};
   /// Robot state at `now`.

@@ -4,8 +4,10 @@ add_library(needlepick_evaluation
   fault_injection.cc
   report.cc
   lockstep_trial.cc
+  trial_recording.cc
   evaluation.cc)
 target_link_libraries(needlepick_evaluation PUBLIC needlepick_control needlepick_robot_io
+  needlepick_protocol
   needlepick_firmware_renderer needlepick_calibration)
 target_compile_definitions(needlepick_evaluation PRIVATE
   NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <memory>
@@ -47,50 +48,66 @@ std::uint64_t trial_seed(std::uint64_t seed, int trial) {
 }
 
 nlohmann::json trial_json(const TrialResult& r) {
-  return {{"trial", r.trial},
-          {"seed", r.seed},
-          {"outcome", r.outcome},
-          {"reason", r.reason},
-          {"final_state", r.final_state},
-          {"task_time_s", r.task_time_s ? nlohmann::json(*r.task_time_s) : nlohmann::json(nullptr)},
-          {"time_from_start_s",
-           r.time_from_start_s ? nlohmann::json(*r.time_from_start_s) : nlohmann::json(nullptr)},
-          {"grasp_error_mm", optional_mm(r.grasp_error_m)},
-          {"miss_distance_mm", optional_mm(r.miss_distance_m)},
-          {"arc_error_mm", optional_mm(r.arc_error_m)},
-          {"plane_error_deg", optional_mm(r.plane_error_rad, 180.0 / 3.14159265358979323846)},
-          {"approach_error_mm", r.closed ? vec_mm(r.approach_error_W) : nlohmann::json(nullptr)},
-          {"path_error_mm",
-           r.closed ? nlohmann::json(r.approach_error_W.norm() * 1e3) : nlohmann::json(nullptr)},
-          {"ideal_W_mm", r.closed ? vec_mm(r.ideal_W) : nlohmann::json(nullptr)},
-          {"reached_W_mm", r.closed ? vec_mm(r.reached_W) : nlohmann::json(nullptr)},
-          {"unsafe_events", r.unsafe_events},
-          {"unsafe_by_kind", r.unsafe_by_kind},
-          {"first_unsafe_event", r.first_unsafe_event},
-          {"tool_observations", r.tool_observations},
-          {"grasp_attempts", r.grasp_attempts},
-          {"events", r.events},
-          {"plan_needle_position_error_mm", optional_mm(r.plan_needle_position_error_m)},
-          {"plan_needle_normal_error_deg",
-           optional_mm(r.plan_needle_normal_error_rad, 180.0 / 3.14159265358979323846)},
-          {"plan_needle_x_error_deg",
-           optional_mm(r.plan_needle_x_error_rad, 180.0 / 3.14159265358979323846)},
-          {"frames", r.frames},
-          {"fault", r.fault},
-          {"fault_schedule", r.fault_schedule},
-          {"camera_faults",
-           {{"frames_in", r.camera_faults.frames_in},
-            {"delivered", r.camera_faults.delivered},
-            {"dropped", r.camera_faults.dropped},
-            {"frozen", r.camera_faults.frozen},
-            {"delayed", r.camera_faults.delayed},
-            {"desynced", r.camera_faults.desynced},
-            {"occluded", r.camera_faults.occluded}}},
-          {"frames_refused", r.frames_refused},
-          {"frames_repaired", r.frames_repaired},
-          {"last_refusal", r.last_refusal},
-          {"held_safely", r.held_safely},
-          {"hold_drift_mm", optional_mm(r.hold_drift_m)}};
+  nlohmann::json j = {
+      {"trial", r.trial},
+      {"seed", r.seed},
+      {"outcome", r.outcome},
+      {"reason", r.reason},
+      {"final_state", r.final_state},
+      {"task_time_s", r.task_time_s ? nlohmann::json(*r.task_time_s) : nlohmann::json(nullptr)},
+      {"time_from_start_s",
+       r.time_from_start_s ? nlohmann::json(*r.time_from_start_s) : nlohmann::json(nullptr)},
+      {"grasp_error_mm", optional_mm(r.grasp_error_m)},
+      {"miss_distance_mm", optional_mm(r.miss_distance_m)},
+      {"arc_error_mm", optional_mm(r.arc_error_m)},
+      {"plane_error_deg", optional_mm(r.plane_error_rad, 180.0 / 3.14159265358979323846)},
+      {"approach_error_mm", r.closed ? vec_mm(r.approach_error_W) : nlohmann::json(nullptr)},
+      {"path_error_mm",
+       r.closed ? nlohmann::json(r.approach_error_W.norm() * 1e3) : nlohmann::json(nullptr)},
+      {"ideal_W_mm", r.closed ? vec_mm(r.ideal_W) : nlohmann::json(nullptr)},
+      {"reached_W_mm", r.closed ? vec_mm(r.reached_W) : nlohmann::json(nullptr)},
+      {"unsafe_events", r.unsafe_events},
+      {"unsafe_by_kind", r.unsafe_by_kind},
+      {"first_unsafe_event", r.first_unsafe_event},
+      {"tool_observations", r.tool_observations},
+      {"grasp_attempts", r.grasp_attempts},
+      {"events", r.events},
+      {"plan_needle_position_error_mm", optional_mm(r.plan_needle_position_error_m)},
+      {"plan_needle_normal_error_deg",
+       optional_mm(r.plan_needle_normal_error_rad, 180.0 / 3.14159265358979323846)},
+      {"plan_needle_x_error_deg",
+       optional_mm(r.plan_needle_x_error_rad, 180.0 / 3.14159265358979323846)},
+      {"frames", r.frames},
+      {"fault", r.fault},
+      {"fault_schedule", r.fault_schedule},
+      {"camera_faults",
+       {{"frames_in", r.camera_faults.frames_in},
+        {"delivered", r.camera_faults.delivered},
+        {"dropped", r.camera_faults.dropped},
+        {"frozen", r.camera_faults.frozen},
+        {"delayed", r.camera_faults.delayed},
+        {"desynced", r.camera_faults.desynced},
+        {"occluded", r.camera_faults.occluded}}},
+      {"frames_refused", r.frames_refused},
+      {"frames_repaired", r.frames_repaired},
+      {"last_refusal", r.last_refusal},
+      {"held_safely", r.held_safely},
+      {"hold_drift_mm", optional_mm(r.hold_drift_m)}};
+  if (!r.recording.empty() || !r.recording_error.empty()) {
+    j["recording"] = r.recording.empty() ? nlohmann::json(nullptr) : nlohmann::json(r.recording);
+    j["recording_messages"] = r.recording_messages;
+    if (!r.recording_error.empty()) j["recording_error"] = r.recording_error;
+  }
+  return j;
+}
+
+std::string recording_file_name(std::string_view mode, int trial) {
+  char index[16];
+  std::snprintf(index, sizeof index, "%02d", trial);
+  const std::string prefix = mode == "on"    ? std::string("tool_loop_on")
+                             : mode == "off" ? std::string("tool_loop_off")
+                                             : "fault_" + std::string(mode);
+  return prefix + "_trial_" + index + ".mcap";
 }
 
 nlohmann::json fault_aggregate(const std::vector<TrialResult>& results, FaultKind kind) {
@@ -185,7 +202,11 @@ nlohmann::json evaluate(const TrialSetup& setup, const EvaluationOptions& option
         [&](std::size_t) { return std::make_unique<TrialRunner>(setup); },
         [&](TrialRunner& runner, std::size_t i) {
           const int trial = static_cast<int>(i);
-          TrialResult r = runner.run(trial, trial_seed(options.seed, trial), tool_loop, fault);
+          const std::filesystem::path record =
+              options.record_dir.empty() ? std::filesystem::path()
+                                         : options.record_dir / recording_file_name(mode, trial);
+          TrialResult r = runner.run(trial, trial_seed(options.seed, trial), tool_loop, fault,
+                                     record, options.record_epoch_ns);
           const std::lock_guard<std::mutex> lock(mutex);
           results[i] = r;
           done.push_back(r);

@@ -4,8 +4,11 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "evaluation/lockstep_trial.h"
@@ -22,7 +25,16 @@ struct EvaluationOptions {
   /// Fault campaign (`--faults`): every kind runs `trials` more trials (tool loop on, the same
   /// seeds as the clean trials), reported under "faults".
   std::vector<FaultKind> faults;
+  /// Not empty: every trial is recorded to an MCAP file in this (existing) folder, named
+  /// after its mode and index (`tool_loop_on_trial_07.mcap`, `fault_camera_freeze_trial_07.mcap`),
+  /// and its trial result names the file ("recording"). Simulated time 0 of each trial is
+  /// stamped as `record_epoch_ns` (ns since the Unix epoch).
+  std::filesystem::path record_dir;
+  std::uint64_t record_epoch_ns = 0;
 };
+
+/// The file trial `trial` of `mode` ("on", "off" or a fault kind's name) is recorded to.
+std::string recording_file_name(std::string_view mode, int trial);
 
 /// Seed of trial i for the evaluation seed (SplitMix64 of seed·N + i: independent streams).
 std::uint64_t trial_seed(std::uint64_t seed, int trial);

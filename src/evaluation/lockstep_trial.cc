@@ -8,6 +8,7 @@
 #include "control/arm_bringup.h"
 #include "control/joint_controller.h"
 #include "control/task_controller.h"
+#include "evaluation/trial_recording.h"
 #include "firmware_sim/grasp_outcome.h"
 #include "firmware_sim/scene.h"
 #include "firmware_sim/stereo_renderer.h"
@@ -92,7 +93,8 @@ struct TrialRunner::Impl {
 TrialRunner::TrialRunner(const TrialSetup& setup) : impl_(std::make_unique<Impl>(setup)) {}
 TrialRunner::~TrialRunner() = default;
 
-TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, FaultKind fault) {
+TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, FaultKind fault,
+                             const std::filesystem::path& record, std::uint64_t record_epoch_ns) {
   Impl& m = *impl_;
   const TrialSetup& setup = m.setup;
   TrialResult result;
@@ -145,6 +147,30 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
                              t_start + from_seconds(kFaultWindowEndS), frame_period);
   if (fault != FaultKind::kNone) result.fault_schedule = camera_faults.describe(t_start);
   StereoResync resync;
+
+  // The recording: what `run --record` holds, on the simulated clock.
+  std::unique_ptr<TrialRecording> recording;
+  if (!record.empty()) {
+    server::TelemetryContext context;
+    context.model = &m.model;
+    context.needle = &m.needle_model;
+    context.X_RE = X_RE;
+    context.X_RW = setup.X_RW_calibrated;
+    context.backend = "sim";
+    context.rig = &*setup.calibrated_rig;
+    Result<std::unique_ptr<TrialRecording>> opened = TrialRecording::open(
+        record, context, firmware_sim::board_corners(scene.planes_R()), record_epoch_ns);
+    if (opened) {
+      recording = std::move(opened).value();
+    } else {
+      result.recording_error = opened.status().message();
+    }
+  }
+  pipeline::RobotSnapshot robot_snap;
+  pipeline::PerceivedSnapshot perceived_snap;
+  Timestamp tool_frame_stamp{0};
+  std::size_t events_recorded = 0;
+  control::JointControlMode joint_mode = control::JointControlMode::kIdle;
 
   // Bring-up: enable, home, then move to the task home.
   (void)io->configure();
@@ -235,6 +261,16 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
       if (tool_seen) {
         tool_obs = m.tool_observer.observe(delivered->left, delivered->right,
                                            task.predicted_tool_band_E(state.measured_js.position));
+        tool_frame_stamp = delivered->capture_stamp;
+      }
+      if (recording && delivered && last_perception) {
+        // Copies: the renderer and the fault injector reuse their buffers.
+        perceived_snap.frame.seq = delivered->seq;
+        perceived_snap.frame.capture_stamp = delivered->capture_stamp;
+        perceived_snap.frame.left = delivered->left.clone();
+        perceived_snap.frame.right = delivered->right.clone();
+        perceived_snap.perception.valid = true;
+        perceived_snap.perception.output = *last_perception;
       }
       ++result.frames;
 
@@ -280,13 +316,31 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
       }
     }
     if (started) {
-      joints.step(now, state, *io);
+      joint_mode = joints.step(now, state, *io).mode;
       // Ground truth of "the needle came to rest" (the assistant's transition ended).
       const bool still = scene.needle_still();
       if (!still) was_moving = true;
       if (still && was_moving && !rest_time) rest_time = now;
     }
     (void)io->write(now);
+
+    if (recording) {
+      const std::vector<control::TaskEvent>& events = task.events();
+      for (; events_recorded < events.size(); ++events_recorded) {
+        const control::TaskEvent& e = events[events_recorded];
+        recording->log(e.stamp, control::task_event_level(e.to), control::task_event_text(e));
+      }
+      if (recording->due(now)) {
+        pipeline::update_robot_snapshot(robot_snap, state, now);
+        robot_snap.joint_mode = joint_mode;
+        pipeline::TaskSnapshot task_snap;
+        task_snap.telemetry = task.telemetry();
+        task_snap.stamp = now;
+        task_snap.tool = tool_obs;
+        task_snap.tool_frame_stamp = tool_frame_stamp;
+        recording->tick(now, robot_snap, perceived_snap, task_snap);
+      }
+    }
 
     const control::TaskState ts = task.state();
     if (started && (ts == control::TaskState::kDone || ts == control::TaskState::kAborted ||
@@ -320,6 +374,20 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
     result.hold_drift_m = drift;
     result.held_safely =
         !task.events().empty() && !task.events().back().reason.empty() && drift < kHoldStillM;
+  }
+  if (recording) {
+    const std::vector<control::TaskEvent>& events = task.events();
+    for (; events_recorded < events.size(); ++events_recorded) {
+      const control::TaskEvent& e = events[events_recorded];
+      recording->log(e.stamp, control::task_event_level(e.to), control::task_event_text(e));
+    }
+    result.recording_messages = recording->messages();
+    if (Status s = recording->close(); s.is_ok()) {
+      result.recording = record.string();
+    } else {
+      result.recording_error = s.message();
+      result.recording_messages = 0;
+    }
   }
   result.camera_faults = camera_faults.counters();
   result.frames_repaired = resync.repaired();

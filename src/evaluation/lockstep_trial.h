@@ -108,6 +108,11 @@ struct TrialResult {
   std::uint64_t frames_repaired = 0;
   /// Why the last refused frame was refused.
   std::string last_refusal;
+  /// The trial's MCAP recording when one was asked for: its path ("" when none or it failed),
+  /// the messages it holds, and why it failed ("" when it did not).
+  std::string recording;
+  std::uint64_t recording_messages = 0;
+  std::string recording_error;
   /// Ended in ABORTED or FAULT with a reason and the arm then stayed still: its true tool tip
   /// moved less than 0.5 mm over the second after the first 0.2 s (`hold_drift_m`).
   bool held_safely = false;
@@ -124,8 +129,11 @@ class TrialRunner {
 
   /// Runs trial `index` with `seed`; `tool_loop` switches the endpoint closed loop; `fault` is
   /// injected as described in fault_injection.h.
-  TrialResult run(int index, std::uint64_t seed, bool tool_loop,
-                  FaultKind fault = FaultKind::kNone);
+  /// `record`, when not empty, is the MCAP file the trial is recorded to (the live Foxglove
+  /// channels, stamped from `record_epoch_ns` at simulated time 0); a failed recording is
+  /// reported in the result and never changes the trial.
+  TrialResult run(int index, std::uint64_t seed, bool tool_loop, FaultKind fault = FaultKind::kNone,
+                  const std::filesystem::path& record = {}, std::uint64_t record_epoch_ns = 0);
 
  private:
   struct Impl;

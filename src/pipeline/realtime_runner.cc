@@ -13,12 +13,6 @@ namespace needlepick::pipeline {
 namespace {
 
 /// An event's level from the state it leads to: a fault is an error, an abort a warning.
-const char* event_level(control::TaskState to) {
-  if (to == control::TaskState::kFault) return "error";
-  if (to == control::TaskState::kAborted) return "warning";
-  return "info";
-}
-
 template <std::size_t N>
 void copy_text(std::array<char, N>& out, const std::string& s) {
   const std::size_t n = std::min(s.size(), out.size() - 1);
@@ -45,6 +39,29 @@ const char* thread_name(ThreadId id) {
       return "control";
   }
   return "unknown";
+}
+
+void update_robot_snapshot(RobotSnapshot& snap, const RobotState& state, Timestamp now) {
+  snap.state = state.operating_state.state;
+  snap.is_homed = state.operating_state.is_homed;
+  snap.is_busy = state.operating_state.is_busy;
+  // Copied only when changed (this runs at 1 kHz on the control thread).
+  if (std::strncmp(snap.sub_state.data(), state.operating_state.sub_state.c_str(),
+                   snap.sub_state.size() - 1) != 0) {
+    copy_text(snap.sub_state, state.operating_state.sub_state);
+  }
+  if (std::strncmp(snap.link_problem.data(), state.link_problem.c_str(),
+                   snap.link_problem.size() - 1) != 0) {
+    copy_text(snap.link_problem, state.link_problem);
+  }
+  snap.link_problem_is_config = state.link_problem_is_config;
+  snap.measured = state.measured_js.position;
+  snap.setpoint = state.setpoint_js.position;
+  snap.jaw_measured_rad = state.jaw_measured_js.position_rad;
+  snap.jaw_setpoint_rad = state.jaw_setpoint_js.position_rad;
+  snap.stale = state.stale;
+  snap.stamp = now;
+  snap.seq = state.seq;
 }
 
 RobotState RobotSnapshot::to_state() const {
@@ -240,25 +257,7 @@ void RealtimeRunner::control_loop() {
     // counted; the task thread turns it into FAULT, and FAULT holds.
     if (!robot_->write(now).is_ok()) ++snap.write_errors;
 
-    snap.state = state.operating_state.state;
-    snap.is_homed = state.operating_state.is_homed;
-    snap.is_busy = state.operating_state.is_busy;
-    if (std::strncmp(snap.sub_state.data(), state.operating_state.sub_state.c_str(),
-                     snap.sub_state.size() - 1) != 0) {
-      copy_text(snap.sub_state, state.operating_state.sub_state);
-    }
-    if (std::strncmp(snap.link_problem.data(), state.link_problem.c_str(),
-                     snap.link_problem.size() - 1) != 0) {
-      copy_text(snap.link_problem, state.link_problem);
-    }
-    snap.link_problem_is_config = state.link_problem_is_config;
-    snap.measured = state.measured_js.position;
-    snap.setpoint = state.setpoint_js.position;
-    snap.jaw_measured_rad = state.jaw_measured_js.position_rad;
-    snap.jaw_setpoint_rad = state.jaw_setpoint_js.position_rad;
-    snap.stale = state.stale;
-    snap.stamp = now;
-    snap.seq = state.seq;
+    update_robot_snapshot(snap, state, now);
     snap.joint_mode = jt.mode;
     snap.link = robot_->counters();
     robot_for_task_.write(snap);
@@ -507,9 +506,11 @@ void RealtimeRunner::task_loop() {
       timing.begin(now);
       last_step = now;
       ToolMarkerObservation tool;
+      Timestamp tool_frame_stamp{0};
       if (fresh && robot.measured_js.position.all_finite() && task_config_.tool_loop.enabled) {
         tool = tool_observer_.observe(latest->frame.left, latest->frame.right,
                                       task_.predicted_tool_band_E(robot.measured_js.position));
+        tool_frame_stamp = latest->frame.capture_stamp;
       }
       control::TaskInput in;
       in.now = now;
@@ -525,6 +526,7 @@ void RealtimeRunner::task_loop() {
       snap.telemetry = task_.telemetry();
       snap.stamp = now;
       snap.tool = tool;
+      snap.tool_frame_stamp = tool_frame_stamp;
       task_for_server_.write(snap);
       timing.end(monotonic_now());
       publish_timing(ThreadId::kTask, timing.stats());
@@ -540,7 +542,7 @@ void RealtimeRunner::task_loop() {
       r.to = std::string(control::task_state_name(e.to));
       r.reason = e.reason;
       r.detail = e.detail;
-      r.level = event_level(e.to);
+      r.level = control::task_event_level(e.to);
       emit(std::move(r));
     }
     if (task_.state() != last_state) {
@@ -550,7 +552,7 @@ void RealtimeRunner::task_loop() {
         RuntimeEvent r;
         r.stamp = now;
         r.type = "task_finished";
-        r.level = event_level(s);
+        r.level = control::task_event_level(s);
         r.to = std::string(control::task_state_name(s));
         r.reason = ev.empty() ? "" : ev.back().reason;
         r.detail = s == control::TaskState::kDone ? "grasped"

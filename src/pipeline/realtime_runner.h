@@ -71,6 +71,9 @@ struct RobotSnapshot {
   std::uint64_t read_errors = 0, write_errors = 0, command_errors = 0;
   RobotState to_state() const;
 };
+/// Copies `state` measured at `now` into `snap` (everything but the joint mode and the counters,
+/// which the caller keeps). Never allocates.
+void update_robot_snapshot(RobotSnapshot& snap, const RobotState& state, Timestamp now);
 
 /// What the estimation thread produced for one frame, without the images.
 struct PerceptionSnapshot {
@@ -118,7 +121,10 @@ struct FrameChecksSnapshot {
 struct TaskSnapshot {
   control::TaskTelemetry telemetry;
   Timestamp stamp{0};
+  /// The tool band as observed in the frame captured at `tool_frame_stamp` (0: not looked for
+  /// in this step).
   ToolMarkerObservation tool;
+  Timestamp tool_frame_stamp{0};
 };
 
 enum class ThreadId { kCapture, kTracking, kEstimation, kTask, kControl };

@@ -1,10 +1,18 @@
-# server library (issue 7): HTTP + WebSocket (JSON-RPC and Foxglove) on one port, Boost.Beast.
-add_library(needlepick_server
+# The server's protocols and messages: JSON-RPC and Foxglove decoding, and pure builders from
+# the pipeline's snapshots to JSON (the Foxglove schemas, the status object). No sockets: used by
+# the server and by the evaluation's recordings, unit-tested and fuzzed directly.
+add_library(needlepick_protocol
+  foxglove_channels.cc
   foxglove_messages.cc
   foxglove_protocol.cc
   rpc.cc
-  server.cc
   telemetry_json.cc)
-target_link_libraries(needlepick_server PUBLIC needlepick_pipeline Boost::headers
-  nlohmann_json::nlohmann_json)
+target_link_libraries(needlepick_protocol PUBLIC needlepick_pipeline nlohmann_json::nlohmann_json)
+needlepick_target(needlepick_protocol)
+
+# server library: HTTP + WebSocket (JSON-RPC and Foxglove) on one port, Boost.Beast.
+add_library(needlepick_server
+  server.cc)
+target_link_libraries(needlepick_server PUBLIC needlepick_protocol needlepick_pipeline
+  Boost::headers nlohmann_json::nlohmann_json)
 needlepick_target(needlepick_server)

@@ -1,6 +1,8 @@
 #include "server/foxglove_messages.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
 #include <opencv2/imgcodecs.hpp>
 #include <vector>
 
@@ -134,7 +136,21 @@ json foxglove_image_annotations(std::uint64_t ns, const StereoRig& rig,
       circles.push_back(circle(ns, rig.project(Eye::kLeft, grasp_E), 8.0, color(1.0, 0.8, 0.0)));
     }
   }
-  return {{"circles", circles}, {"points", points}, {"texts", json::array()}};
+  json texts = json::array();
+  if (overlay.tool != nullptr && overlay.tool->found) {
+    // The band's blob as a circle of its area, and a label beside it.
+    const ToolMarkerObservation& tool = *overlay.tool;
+    const double radius_px = std::max(4.0, std::sqrt(tool.left_area_px / 3.14159265358979));
+    const cv::Point2d c = tool.left_px;
+    circles.push_back(circle(ns, c, 2.0 * radius_px, color(1.0, 0.5, 0.0)));
+    texts.push_back({{"timestamp", foxglove_time(ns)},
+                     {"position", point2(c + cv::Point2d(radius_px + 4.0, 0.0))},
+                     {"text", "tool band"},
+                     {"font_size", 12.0},
+                     {"text_color", color(1.0, 0.5, 0.0)},
+                     {"background_color", color(0, 0, 0, 0.5)}});
+  }
+  return {{"circles", circles}, {"points", points}, {"texts", texts}};
 }
 
 json foxglove_scene_update(std::uint64_t ns, const std::vector<std::array<Vector3, 4>>& boards_R,

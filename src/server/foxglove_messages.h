@@ -17,6 +17,7 @@
 #include "vision/needle_model.h"
 #include "vision/stereo_observation.h"
 #include "vision/stereo_rig.h"
+#include "vision/tool_marker_observer.h"
 
 namespace needlepick::server {
 
@@ -53,12 +54,14 @@ struct ImageOverlay {
   /// Needle pose in E and its model (the arc and the grasp point, projected); null: none.
   const Pose* X_EN = nullptr;
   const NeedleModel* needle = nullptr;
+  /// The instrument's tool band as the task observed it in this frame (a circle and a label
+  /// when found); null: none.
+  const ToolMarkerObservation* tool = nullptr;
 };
 
 /// foxglove.ImageAnnotations for the left eye: a circle per marker found, the needle arc as a
 /// line strip and its grasp point (projected with the rig when the pose is given and the arc is
-/// in front of the eye); every element stamped `ns`. Only what was perceived in the frame of that
-/// stamp: the tool band, observed by the task thread in its own frames, is left out.
+/// in front of the eye), the tool band when given; every element stamped `ns`.
 nlohmann::json foxglove_image_annotations(std::uint64_t ns, const StereoRig& rig,
                                           const ImageOverlay& overlay);
 

@@ -120,18 +120,15 @@ FoxgloveClientMessage decode_unsubscribe(const json& message) {
 
 std::span<const FoxgloveChannel> foxglove_channels() { return kChannels; }
 
-void FoxglovePacer::start(Clock::time_point now) {
+void FoxglovePacer::start(Timestamp now) {
   if (started_) return;
   started_ = true;
   next_ = next_camera_ = next_slow_ = now;
 }
 
-bool FoxglovePacer::tick(Clock::time_point now) {
+bool FoxglovePacer::tick(Timestamp now) {
   if (!started_ || now < next_) return false;
-  const auto after = [&](double period_s) {
-    return now +
-           std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period_s));
-  };
+  const auto after = [&](double period_s) { return now + from_seconds(period_s); };
   next_ = after(kPeriodS);
   camera_due_ = now >= next_camera_;
   if (camera_due_) next_camera_ = after(kCameraPeriodS);

@@ -13,6 +13,8 @@
 #include <variant>
 #include <vector>
 
+#include "core/time.h"
+
 namespace needlepick::server {
 
 /// One advertised channel (JSON encoding; schema names after Foxglove's schemas where one fits).
@@ -52,15 +54,16 @@ constexpr bool foxglove_camera_channel(int id) {
 /// channel at 20 Hz, the camera channels at 5 Hz, the calibrations once a second;
 /// a message that carries a sequence number (a frame's, a robot sample's) once per
 /// subscription. Pacing starts at the first start(): everything is due at once then.
+/// Times are the caller's clock (the pipeline's monotonic clock live, the simulated one in a
+/// lock-step evaluation).
 class FoxglovePacer {
  public:
-  using Clock = std::chrono::steady_clock;
   static constexpr double kPeriodS = 0.05, kCameraPeriodS = 0.2, kSlowPeriodS = 1.0;
 
-  void start(Clock::time_point now);
+  void start(Timestamp now);
   bool started() const { return started_; }
   /// Advances the timers to `now`; false when nothing is due (not started, or too early).
-  bool tick(Clock::time_point now);
+  bool tick(Timestamp now);
   /// After a tick() that returned true: whether `channel` is due in it.
   bool due(int channel) const;
   /// True the first time subscription `key` is offered sequence number `seq` (records it).
@@ -69,7 +72,7 @@ class FoxglovePacer {
 
  private:
   bool started_ = false;
-  Clock::time_point next_{}, next_camera_{}, next_slow_{};
+  Timestamp next_{0}, next_camera_{0}, next_slow_{0};
   bool camera_due_ = false, slow_due_ = false;
   std::map<std::uint32_t, std::uint64_t> sent_seq_;
 };

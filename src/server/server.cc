@@ -15,6 +15,7 @@
 #include <variant>
 
 #include "pipeline/rt_thread.h"
+#include "server/foxglove_channels.h"
 #include "server/foxglove_messages.h"
 #include "server/foxglove_protocol.h"
 #include "server/rpc.h"
@@ -106,7 +107,8 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
     context.backend = std::string(runner.backend());
     context.camera_source = config.camera_source;
     context.rig = &runner.rig();
-    if (config.recorder != nullptr) recorder_pacer.start(Clock::now());
+    fox_channels.emplace(context, runner.planes_R(), [this](Timestamp t) { return wall_ns_of(t); });
+    if (config.recorder != nullptr) recorder_pacer.start(pipeline::monotonic_now());
   }
 
   /// A time of the pipeline's clock (CLOCK_MONOTONIC) in ns since the Unix epoch, as Foxglove
@@ -163,17 +165,8 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   }
   FoxglovePacer recorder_pacer;
   bool recorder_failure_reported = false;
-  /// A Foxglove message: its stamp (ns since the epoch) and JSON.
-  struct FoxMessage {
-    std::uint64_t ns = 0;
-    std::string payload;
-  };
-  /// The last encoded image of each eye and the frame it shows (JPEG once per frame).
-  std::array<std::optional<FoxMessage>, 2> image_cache;
-  std::array<std::uint64_t, 2> image_cache_seq{~0ULL, ~0ULL};
-  /// The scene's version: a new one when the needle's tracking starts or stops.
-  std::uint64_t scene_version = 0;
-  bool scene_tracked = false;
+  /// The Foxglove channels' messages (shared by every Foxglove session and the recording).
+  std::optional<FoxgloveChannelBuilder> fox_channels;  // made once `context` is filled in
   /// Handles one JSON-RPC request; returns the response now, or nothing when it will come
   /// later (a command queued for the task thread). `session` may be null (HTTP).
   std::optional<nlohmann::json> handle_rpc(const std::shared_ptr<Session>& session,
@@ -417,7 +410,7 @@ class Session : public std::enable_shared_from_this<Session> {
         fox_subscriptions[s.id] = s.channel_id;
         fox_pacer.forget(s.id);
       }
-      if (!subscribe->subscriptions.empty()) fox_pacer.start(Clock::now());
+      if (!subscribe->subscriptions.empty()) fox_pacer.start(pipeline::monotonic_now());
     } else if (const auto* unsubscribe = std::get_if<FoxgloveUnsubscribe>(&message)) {
       for (const std::uint32_t sid : unsubscribe->subscription_ids) {
         fox_subscriptions.erase(sid);
@@ -786,14 +779,6 @@ nlohmann::json recording_json(const pipeline::McapRecorder& r) {
           {"error", st.error.empty() ? nlohmann::json(nullptr) : nlohmann::json(st.error)}};
 }
 
-std::vector<pipeline::RecordChannel> recorded_channels() {
-  std::vector<pipeline::RecordChannel> out;
-  for (const FoxgloveChannel& c : foxglove_channels()) {
-    out.push_back({c.topic, c.schema_name, c.schema});
-  }
-  return out;
-}
-
 void Server::Impl::accept() {
   acceptor.async_accept([self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
     if (ec) {
@@ -807,6 +792,7 @@ void Server::Impl::accept() {
 
 void Server::Impl::on_tick() {
   const Clock::time_point now = Clock::now();
+  const Timestamp pace_now = pipeline::monotonic_now();
   robot = runner.robot();
   perception = runner.perception();
   task = runner.task();
@@ -914,6 +900,7 @@ void Server::Impl::on_tick() {
   }
 
   // Telemetry (built lazily, once per topic per tick).
+  const pipeline::PipelineTiming timing_now = runner.timing();
   std::map<std::string, std::shared_ptr<const std::string>> built;
   const double stamp = wall_seconds();
   auto topic_text = [&](const std::string& topic) {
@@ -923,7 +910,7 @@ void Server::Impl::on_tick() {
     if (topic == "robot") data = robot_json(context, robot);
     if (topic == "needle") data = needle_json(context, perception);
     if (topic == "task") data = task_json(task);
-    if (topic == "timing") data = timing_json(runner.timing());
+    if (topic == "timing") data = timing_json(timing_now);
     if (topic == "camera") {
       if (frame.seq != last_camera_seq || !camera_text) {
         last_camera_seq = frame.seq;
@@ -941,161 +928,23 @@ void Server::Impl::on_tick() {
     built[topic] = text;
     return text;
   };
-  // Foxglove messages per channel, built lazily, once per tick: the payload and its stamp (ns
-  // since the epoch: the capture time of the frame it shows, the robot's measurement time), or
-  // nothing while there is nothing valid to publish (no frame yet, the needle not tracked).
-  // fox_seq: the sequence number of what a channel shows when a subscriber must get it only
-  // once (a frame, a robot sample, a scene version), asked before anything is built or encoded.
-  std::map<int, std::optional<FoxMessage>> fox_built;
-  const pipeline::FrameSnapshot& shown = perceived.frame;
-  const PerceptionOutput& shown_out = perceived.perception.output;
-  const std::uint64_t shown_ns = wall_ns_of(shown.capture_stamp);
-  const bool shown_pose =
-      perceived.perception.valid && shown_out.needle.state != NeedleTrackState::kLost;
-  if (shown_pose != scene_tracked) {
-    scene_tracked = shown_pose;
-    ++scene_version;  // the needle appears in or leaves the scene now, not at the next second
-  }
-  const std::uint64_t now_ns = wall_ns_of(pipeline::monotonic_now());
-  const auto fox_seq = [&](int channel) -> std::optional<std::uint64_t> {
-    switch (channel) {
-      case kFoxgloveImageChannel:
-      case kFoxgloveRightImageChannel:
-      case kFoxgloveAnnotationsChannel:
-      case kFoxgloveNeedlePoseChannel:
-      case kFoxgloveNeedleChannel:
-        return shown.seq;
-      case kFoxgloveToolPoseChannel:
-        return robot.seq;  // only sent while fresh, so a new sample always comes with a new seq
-      case kFoxgloveSceneChannel:
-        // A new version when tracking starts or stops, and once a second for late joiners
-        // and for seeking in a recording.
-        return (scene_version << 32) | (now_ns / 1000000000ULL & 0xffffffffULL);
-      default:
-        return std::nullopt;  // /robot/joints included: its stale flag and counters change
-                              // without a new sample
-    }
-  };
-  auto fox_message = [&](int channel) -> const std::optional<FoxMessage>& {
-    if (auto it = fox_built.find(channel); it != fox_built.end()) return it->second;
-    std::optional<FoxMessage> m;
-    const auto make = [&](std::uint64_t ns, const nlohmann::json& j) {
-      m = FoxMessage{ns, j.dump()};
-    };
-    switch (channel) {
-      case kFoxgloveImageChannel:
-      case kFoxgloveRightImageChannel: {
-        // Encoded once per frame, whichever subscriber's tick asks first.
-        const bool left = channel == kFoxgloveImageChannel;
-        std::optional<FoxMessage>& cached = image_cache[left ? 0 : 1];
-        if (image_cache_seq[left ? 0 : 1] != shown.seq || !cached) {
-          image_cache_seq[left ? 0 : 1] = shown.seq;
-          cached.reset();
-          if (auto j = foxglove_compressed_image(shown_ns, left ? "E" : "F",
-                                                 left ? shown.left : shown.right)) {
-            cached = FoxMessage{shown_ns, j->dump()};
-          }
-        }
-        m = cached;
-        break;
-      }
-      case kFoxgloveAnnotationsChannel: {
-        if (shown.left.empty() || context.rig == nullptr) break;
-        ImageOverlay overlay;
-        if (perceived.perception.valid) overlay.observation = &shown_out.observation;
-        if (shown_pose) {
-          overlay.X_EN = &shown_out.needle.X_EN;
-          overlay.needle = context.needle;
-        }
-        make(shown_ns, foxglove_image_annotations(shown_ns, *context.rig, overlay));
-        break;
-      }
-      case kFoxgloveLeftCalibrationChannel:
-      case kFoxgloveRightCalibrationChannel: {
-        if (context.rig == nullptr) break;
-        const bool left = channel == kFoxgloveLeftCalibrationChannel;
-        const std::uint64_t ns = now_ns;
-        if (auto j = foxglove_camera_calibration(ns, left ? "E" : "F", *context.rig,
-                                                 left ? Eye::kLeft : Eye::kRight)) {
-          make(ns, *j);
-        }
-        break;
-      }
-      case kFoxgloveTfChannel: {
-        // The fixed transforms now; the arm's at its measurement, the needle's at its frame.
-        const std::uint64_t ns = now_ns;
-        nlohmann::json tfs = nlohmann::json::array();
-        tfs.push_back(foxglove_transform(ns, "R", "W", context.X_RW));
-        tfs.push_back(foxglove_transform(ns, "R", "E", context.X_RE));
-        if (context.rig != nullptr) {
-          tfs.push_back(foxglove_transform(ns, "E", "F", context.rig->X_FE().inverse()));
-        }
-        if (robot.measured.all_finite()) {
-          const std::uint64_t robot_ns = wall_ns_of(robot.stamp);
-          tfs.push_back(
-              foxglove_transform(robot_ns, "R", "K", context.model->forward(robot.measured)));
-          tfs.push_back(foxglove_transform(robot_ns, "R", "T",
-                                           context.model->forward_tool_tip(robot.measured)));
-        }
-        if (shown_pose)
-          tfs.push_back(foxglove_transform(shown_ns, "E", "N", shown_out.needle.X_EN));
-        make(ns, {{"transforms", tfs}});
-        break;
-      }
-      case kFoxgloveNeedlePoseChannel:
-        if (shown_pose) {
-          make(shown_ns,
-               foxglove_pose_in_frame(shown_ns, "R", context.X_RE * shown_out.needle.X_EN));
-        }
-        break;
-      case kFoxgloveSceneChannel: {
-        if (context.needle == nullptr) break;
-        const std::uint64_t ns = now_ns;
-        make(ns, foxglove_scene_update(ns, runner.planes_R(), *context.needle, shown_pose));
-        break;
-      }
-      case kFoxgloveGraspPlanChannel:
-        if (task.telemetry.plan) {
-          const std::uint64_t ns = wall_ns_of(task.stamp);
-          make(ns, foxglove_pose_in_frame(ns, "R", task.telemetry.plan->X_RT_grasp));
-        }
-        break;
-      case kFoxgloveToolPoseChannel:
-        // The jaw tip from the measured joints, moved by the tool loop's correction when in use.
-        if (!robot.stale && robot.measured.all_finite()) {
-          Pose X_RT = context.model->forward_tool_tip(robot.measured);
-          if (task.telemetry.tool_correction_valid) {
-            X_RT.translation() += task.telemetry.tool_correction_R;
-          }
-          const std::uint64_t ns = wall_ns_of(robot.stamp);
-          make(ns, foxglove_pose_in_frame(ns, "R", X_RT));
-        }
-        break;
-      case kFoxgloveRobotChannel:
-        make(wall_ns_of(robot.stamp), robot_json(context, robot));
-        break;
-      case kFoxgloveTaskChannel:
-        make(wall_ns_of(task.stamp), task_json(task));
-        break;
-      case kFoxgloveNeedleChannel:
-        if (perceived.perception.valid) make(shown_ns, needle_json(context, perceived.perception));
-        break;
-      case kFoxgloveTimingChannel:
-        make(now_ns, timing_json(runner.timing()));
-        break;
-      default:
-        break;
-    }
-    return fox_built[channel] = std::move(m);
-  };
+  // Foxglove messages per channel, built lazily, once per tick.
+  FoxgloveTick fox_tick;
+  fox_tick.robot = &robot;
+  fox_tick.perceived = &perceived;
+  fox_tick.task = &task;
+  fox_tick.timing = &timing_now;
+  fox_tick.now = pace_now;
+  fox_channels->begin(fox_tick);
   for (const auto& s : live) {
     if (s->foxglove()) {
-      if (!s->fox_pacer.tick(now)) continue;
+      if (!s->fox_pacer.tick(pace_now)) continue;
       for (const auto& [sid, channel] : s->fox_subscriptions) {
         if (channel == kFoxgloveLogChannel) continue;  // sent with the events
         if (!s->fox_pacer.due(channel)) continue;
-        if (const auto seq = fox_seq(channel); seq && !s->fox_pacer.fresh(sid, *seq)) continue;
-        const std::optional<FoxMessage>& m = fox_message(channel);
+        if (const auto seq = fox_channels->seq(channel); seq && !s->fox_pacer.fresh(sid, *seq))
+          continue;
+        const std::optional<FoxgloveMessage>& m = fox_channels->message(channel);
         if (!m) continue;
         s->send(std::make_shared<const std::string>(foxglove_message_data(sid, m->ns, m->payload)),
                 true, true);
@@ -1111,16 +960,12 @@ void Server::Impl::on_tick() {
   }
 
   // The recording: every channel, paced as for a session subscribed to all of them.
-  if (config.recorder != nullptr && !config.recorder->failed() && recorder_pacer.tick(now)) {
-    for (const FoxgloveChannel& c : foxglove_channels()) {
-      if (c.id == kFoxgloveLogChannel || !recorder_pacer.due(c.id)) continue;
-      const auto seq = fox_seq(c.id);
-      if (seq && !recorder_pacer.fresh(static_cast<std::uint32_t>(c.id), *seq)) continue;
-      const std::optional<FoxMessage>& m = fox_message(c.id);
-      if (!m) continue;
-      config.recorder->record(static_cast<std::size_t>(c.id - 1), m->ns,
-                              std::make_shared<const std::string>(m->payload));
-    }
+  if (config.recorder != nullptr && !config.recorder->failed()) {
+    offer_due_channels(*fox_channels, recorder_pacer, pace_now,
+                       [&](int id, const FoxgloveMessage& m) {
+                         config.recorder->record(static_cast<std::size_t>(id - 1), m.ns,
+                                                 std::make_shared<const std::string>(m.payload));
+                       });
   }
   if (config.recorder != nullptr && config.recorder->failed() && !recorder_failure_reported) {
     // Once: the recording has stopped (a full disk, a failed write); the task goes on.

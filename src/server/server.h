@@ -58,8 +58,6 @@ struct ServerConfig {
   pipeline::McapRecorder* recorder = nullptr;
 };
 
-/// The recording's channels: the Foxglove channels, in id order.
-std::vector<pipeline::RecordChannel> recorded_channels();
 /// `{"path","messages","queued","dropped","bytes","by_topic":{topic: n},"error"}` of a
 /// recording (the `recording` of `status`, and `run`'s last line).
 nlohmann::json recording_json(const pipeline::McapRecorder& recorder);

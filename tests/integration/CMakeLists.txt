@@ -46,6 +46,14 @@ add_test(NAME mcap_record_test
     --binary $<TARGET_FILE:needlepick> --out ${CMAKE_BINARY_DIR}/artifacts/mcap_record)
 set_tests_properties(mcap_record_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
 
+# `evaluate --record DIR`: one MCAP file per trial, read back by npm @mcap/core and validated
+# against @foxglove/schemas; recording changes no trial; an unwritable folder ends the command.
+# Lock-step (simulated time), so it runs beside other tests.
+add_test(NAME evaluate_record_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/evaluate_record_test.mjs
+    --binary $<TARGET_FILE:needlepick> --out ${CMAKE_BINARY_DIR}/artifacts/evaluate_record)
+set_tests_properties(evaluate_record_test PROPERTIES TIMEOUT 300 LABELS integration)
+
 # Robot-link and process faults (issue 8): the dvrk backend against the standalone firmware_sim
 # with 20 % loss, duplication and reordering in both directions and a link outage (grasps
 # succeed or hold), and `needlepick` SIGKILLed mid-grasp (the arm holds still; a restarted

@@ -130,6 +130,27 @@ TEST_CASE("foxglove messages: the overlay shows the markers found and the projec
   CHECK(foxglove_image_annotations(42, rig, overlay)["points"].empty());
 }
 
+TEST_CASE("foxglove messages: the overlay shows the tool band found, sized by its blob",
+          "[server][foxglove]") {
+  const StereoRig rig = test_rig();
+  ToolMarkerObservation tool;
+  tool.left_px = {200.0, 150.0};
+  tool.left_area_px = 314.159265358979;  // a disc of radius 10 px
+  ImageOverlay overlay;
+  overlay.tool = &tool;
+  CHECK(foxglove_image_annotations(7, rig, overlay)["circles"].empty());  // not found
+  CHECK(foxglove_image_annotations(7, rig, overlay)["texts"].empty());
+  tool.found = true;
+  const nlohmann::json j = foxglove_image_annotations(7, rig, overlay);
+  REQUIRE(j["circles"].size() == 1);
+  CHECK(j["circles"][0]["position"]["x"] == 200.0);
+  CHECK(j["circles"][0]["diameter"].get<double>() == Approx(20.0));
+  REQUIRE(j["texts"].size() == 1);
+  CHECK(j["texts"][0]["text"] == "tool band");
+  CHECK(j["texts"][0]["timestamp"]["nsec"] == 7);
+  CHECK(j["texts"][0]["position"]["x"].get<double>() > 200.0);
+}
+
 TEST_CASE("foxglove messages: the scene draws the boards in R and the needle locked to N",
           "[server][foxglove]") {
   const NeedleModel needle;

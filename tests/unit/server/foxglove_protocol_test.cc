@@ -150,7 +150,7 @@ TEST_CASE("foxglove: the pacer sends at 20 Hz, cameras at 5 Hz, calibrations at 
           "[server][foxglove]") {
   using namespace std::chrono_literals;
   FoxglovePacer pacer;
-  const FoxglovePacer::Clock::time_point t0{};
+  const needlepick::Timestamp t0{0};
   CHECK_FALSE(pacer.tick(t0 + 1s));  // not started: nothing
   pacer.start(t0);
   REQUIRE(pacer.tick(t0));  // everything at once at the start
