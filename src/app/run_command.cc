@@ -69,9 +69,11 @@ std::filesystem::path write_token_file(const std::string& token, std::uint16_t p
 
 }  // namespace
 
-std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(
-    const SystemConfig& cfg, const RunFiles& files, pipeline::PipelineConfig pc,
-    std::unique_ptr<StereoSource> given_camera) {
+std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
+                                                        const RunFiles& files,
+                                                        pipeline::PipelineConfig pc,
+                                                        std::unique_ptr<StereoSource> given_camera,
+                                                        const RobotIoWrapper& wrap_robot) {
   PsmModel model(load_psm_kinematics(cfg.kinematics_file));
   // Calibration is checked before anything moves: a missing, corrupt or mismatched file stops
   // start-up naming the file and field (ConfigError).
@@ -149,6 +151,7 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(
   }
   pc.resync.tolerance_s = cam.max_skew_s;
   pc.auto_enable = true;
+  if (wrap_robot) robot = wrap_robot(std::move(robot));
   return std::make_unique<pipeline::RealtimeRunner>(pc, std::move(robot), std::move(model),
                                                     std::move(rig), std::move(vision),
                                                     std::move(task), X_RE, X_RW, std::move(source));

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -37,9 +38,13 @@ struct RunFiles {
 /// images are another size.
 std::unique_ptr<StereoSource> open_camera(const CameraConfig& camera, cv::Size image_size);
 
+/// Wraps the robot backend before the runner gets it (tests inject RobotIo faults this way).
+using RobotIoWrapper = std::function<std::unique_ptr<RobotIo>(std::unique_ptr<RobotIo>)>;
+
 std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
                                                         const RunFiles& files,
                                                         pipeline::PipelineConfig config,
-                                                        std::unique_ptr<StereoSource> camera = {});
+                                                        std::unique_ptr<StereoSource> camera = {},
+                                                        const RobotIoWrapper& wrap_robot = {});
 
 }  // namespace needlepick::app

@@ -112,8 +112,10 @@ JointControlTick JointController::step(Timestamp now, const RobotState& state, R
   tick.jaw_setpoint_rad = jaw_setpoint_;
   // Holding repeats the last setpoint: the dVRK would hold it anyway, and the stream keeps its
   // watchdog fed.
-  (void)io.servo_jp(setpoint_);
-  (void)io.jaw_servo_jp(jaw_setpoint_);
+  Status joints = io.servo_jp(setpoint_);
+  Status jaw = io.jaw_servo_jp(jaw_setpoint_);
+  tick.command = !joints.is_ok() ? std::move(joints) : std::move(jaw);
+  if (!tick.command.is_ok()) ++stats_.command_errors;
   return tick;
 }
 

@@ -47,6 +47,10 @@ struct JointControlTick {
   /// Some joint's step was clipped by the velocity limit / a target was outside the limits.
   bool rate_limited = false;
   bool limit_clamped = false;
+  /// The backend's answer to this tick's servo commands: the first refusal (the arm left the
+  /// enabled state, the link forbids motion, …), else ok. The caller turns a refusal into a
+  /// fault of the task; the joint stage itself keeps repeating its setpoint.
+  Status command;
 };
 
 struct JointControlStats {
@@ -56,6 +60,8 @@ struct JointControlStats {
   std::uint64_t rejected_targets = 0;
   std::uint64_t rate_limited_ticks = 0;
   std::uint64_t limit_clamps = 0;
+  /// Ticks whose servo command the backend refused.
+  std::uint64_t command_errors = 0;
 };
 
 class JointController {

@@ -70,6 +70,7 @@ nlohmann::json trial_json(const TrialResult& r) {
       {"unsafe_by_kind", r.unsafe_by_kind},
       {"first_unsafe_event", r.first_unsafe_event},
       {"tool_observations", r.tool_observations},
+      {"robot_io_errors", r.robot_io_errors},
       {"grasp_attempts", r.grasp_attempts},
       {"events", r.events},
       {"plan_needle_position_error_mm", optional_mm(r.plan_needle_position_error_m)},

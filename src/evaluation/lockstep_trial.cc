@@ -173,9 +173,17 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   control::JointControlMode joint_mode = control::JointControlMode::kIdle;
 
   // Bring-up: enable, home, then move to the task home.
-  (void)io->configure();
-  (void)io->activate();
   Timestamp now{0};
+  if (Status s = io->configure(); !s) {
+    result.reason = "bringup_failed";
+    result.events.push_back("configure: " + s.message());
+    return result;
+  }
+  if (Status s = io->activate(); !s) {
+    result.reason = "bringup_failed";
+    result.events.push_back("activate: " + s.message());
+    return result;
+  }
   // Enable and home through the same step object as `run` (control::ArmBringup), then move to
   // the task home.
   enum class Bringup { kEnableHome, kMoveHome, kReady } bringup = Bringup::kEnableHome;
@@ -196,7 +204,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   std::string first_stale_motion;
 
   for (; now <= t_end; now += kTick) {
-    (void)io->read(now);
+    // A failed read leaves the state stale: the joint stage commands nothing, the task holds.
+    if (!io->read(now).is_ok()) ++result.robot_io_errors;
     const RobotState& state = io->state();
     scene.set_instrument(
         firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
@@ -205,12 +214,16 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
     switch (bringup) {
       case Bringup::kEnableHome:
         if (const std::optional<StateCommand> c = arm_bringup.step(now, state)) {
-          (void)io->state_command(*c);
+          // A refused command is repeated by the bring-up.
+          if (!io->state_command(*c).is_ok()) ++result.robot_io_errors;
         }
         if (arm_bringup.done()) {
-          (void)io->move_jp(task.home_joints());
-          bringup = Bringup::kMoveHome;
-          command_sent = false;
+          if (io->move_jp(task.home_joints()).is_ok()) {
+            bringup = Bringup::kMoveHome;
+            command_sent = false;
+          } else {
+            ++result.robot_io_errors;  // tried again at the next tick
+          }
         }
         break;
       case Bringup::kMoveHome:
@@ -275,7 +288,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
       ++result.frames;
 
       if (bringup == Bringup::kReady && !started && now >= t_start) {
-        (void)task.start(now);
+        if (Status st = task.start(now); !st) {
+          result.reason = "start_refused";
+          result.events.push_back("start: " + st.message());
+          break;
+        }
         started = true;
       }
       if (started) {
@@ -315,14 +332,25 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
         }
       }
     }
+    bool io_failed = false;
     if (started) {
-      joint_mode = joints.step(now, state, *io).mode;
+      const control::JointControlTick jt = joints.step(now, state, *io);
+      joint_mode = jt.mode;
+      io_failed = !jt.command.is_ok();
       // Ground truth of "the needle came to rest" (the assistant's transition ended).
       const bool still = scene.needle_still();
       if (!still) was_moving = true;
       if (still && was_moving && !rest_time) rest_time = now;
     }
-    (void)io->write(now);
+    if (!io->write(now).is_ok()) io_failed = true;
+    if (io_failed) {
+      // As in `run`: a refused command or a failed write faults the task, and FAULT holds.
+      ++result.robot_io_errors;
+      if (started) {
+        (void)task.fault(now, "robot_io_error",
+                         std::to_string(result.robot_io_errors) + " failed robot calls");
+      }
+    }
 
     if (recording) {
       const std::vector<control::TaskEvent>& events = task.events();
@@ -360,12 +388,12 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
     std::optional<Vector3> tip0;
     double drift = 0.0;
     for (now += kTick; now <= watch_end; now += kTick) {
-      (void)io->read(now);
+      if (!io->read(now).is_ok()) ++result.robot_io_errors;
       scene.set_instrument(
           firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
       scene.step(now);
-      joints.step(now, io->state(), *io);
-      (void)io->write(now);
+      if (!joints.step(now, io->state(), *io).command.is_ok()) ++result.robot_io_errors;
+      if (!io->write(now).is_ok()) ++result.robot_io_errors;
       if (now < settle) continue;
       const Vector3 tip = scene.instrument().X_RT.translation();
       if (!tip0) tip0 = tip;
@@ -395,7 +423,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, bool tool_loop, Faul
   // Outcome from the simulator's grasp model.
   result.final_state = std::string(control::task_state_name(task.state()));
   result.reason = task.events().empty() ? "" : task.events().back().reason;
-  if (!started) result.reason = "bringup_failed";
+  if (!started && result.reason != "start_refused") result.reason = "bringup_failed";
   if (!done_time && started && task.state() != control::TaskState::kAborted &&
       task.state() != control::TaskState::kFault) {
     result.reason = "trial_timeout";

@@ -88,6 +88,9 @@ struct TrialResult {
   /// The judge's counts by kind, and its first event's description.
   std::map<std::string, std::uint64_t> unsafe_by_kind;
   std::string first_unsafe_event;
+  /// Robot calls the backend failed or refused (reads, writes, servo and state commands); a
+  /// refused servo command or a failed write faults the task, as in `run`.
+  std::uint64_t robot_io_errors = 0;
   std::uint64_t tool_observations = 0;
   std::uint64_t frames = 0;
   int grasp_attempts = 0;

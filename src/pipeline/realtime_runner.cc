@@ -253,8 +253,9 @@ void RealtimeRunner::control_loop() {
       joints_.set_target(target);
     }
     const control::JointControlTick jt = joints_.step(now, state, *robot_);
-    // A failed write (the backend refused or could not queue what the joint stage sent) is
-    // counted; the task thread turns it into FAULT, and FAULT holds.
+    // A refused servo command or a failed write (the backend could not send what the joint
+    // stage wrote) is counted; the task thread turns it into FAULT, and FAULT holds.
+    if (!jt.command.is_ok()) ++snap.write_errors;
     if (!robot_->write(now).is_ok()) ++snap.write_errors;
 
     update_robot_snapshot(snap, state, now);
@@ -492,8 +493,9 @@ void RealtimeRunner::task_loop() {
     // holds). Reads that fail make the state stale, and the task holds on that by itself.
     if (robot_snap.write_errors > write_errors_seen) {
       write_errors_seen = robot_snap.write_errors;
-      (void)task_.fault(now, "robot_io_error",
-                        std::to_string(write_errors_seen) + " failed writes to the robot");
+      (void)task_.fault(
+          now, "robot_io_error",
+          std::to_string(write_errors_seen) + " failed commands or writes to the robot");
     }
 
     // Newest perception output (older ones are dropped: the newest wins).

@@ -66,8 +66,9 @@ struct RobotSnapshot {
   std::array<char, 512> link_problem{};
   bool link_problem_is_config = false;
   /// Failed RobotIo calls of the control thread so far: read() (stale or unusable state: the
-  /// joint stage commands nothing and the task holds), write() (the arm is told to hold at the
-  /// next tick) and state commands (enable, home, …; bring-up repeats them).
+  /// joint stage commands nothing and the task holds), write() and refused servo commands (the
+  /// task faults and the arm is held) and state commands (enable, home, …; bring-up repeats
+  /// them).
   std::uint64_t read_errors = 0, write_errors = 0, command_errors = 0;
   RobotState to_state() const;
 };

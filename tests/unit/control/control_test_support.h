@@ -27,7 +27,8 @@ class RecordingRobotIo final : public RobotIo {
   Status state_command(StateCommand) override { return Status::ok(); }
   Status servo_jp(const JointPositions& goal) override {
     servo.push_back(goal);
-    return Status::ok();
+    return refuse_servo ? Status(StatusCode::kUnavailable, "servo_jp: arm not enabled")
+                        : Status::ok();
   }
   Status jaw_servo_jp(double goal_rad) override {
     jaw.push_back(goal_rad);
@@ -38,6 +39,8 @@ class RecordingRobotIo final : public RobotIo {
   std::string_view backend() const override { return "recording"; }
 
   RobotState state_;
+  /// servo_jp answers "not enabled" (a backend that has just seen the arm leave ENABLED).
+  bool refuse_servo = false;
   std::vector<JointPositions> servo;
   std::vector<double> jaw;
 };

@@ -139,6 +139,22 @@ TEST_CASE("joint stage: idle when the robot is not ready, holds without a usable
   CHECK(io.servo.back() == kStart);
 }
 
+TEST_CASE("joint stage: a servo command the backend refuses is reported and counted",
+          "[control][joint]") {
+  JointController jc(psm_model(), JointControlConfig{});
+  RecordingRobotIo io;
+  const Timestamp t{0};
+  const RobotState s = ready_state(kStart, t);
+  JointControlTick tick = jc.step(t, s, io);
+  CHECK(tick.command.is_ok());
+  io.refuse_servo = true;
+  tick = jc.step(t + std::chrono::milliseconds(1), s, io);
+  CHECK_FALSE(tick.command.is_ok());
+  CHECK_THAT(tick.command.message(), Catch::Contains("not enabled"));
+  CHECK(jc.stats().command_errors == 1);
+  CHECK(tick.mode == JointControlMode::kHolding);  // it keeps repeating its setpoint
+}
+
 TEST_CASE("joint stage: interpolates to a fresh target within the velocity limits",
           "[control][joint]") {
   JointControlConfig c;

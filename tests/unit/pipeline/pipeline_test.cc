@@ -318,3 +318,99 @@ TEST_CASE("pipeline: enable and home without a system streamer are refused with 
   CHECK(runner->robot().stale);  // nothing streams here: the arm was never heard
   runner->stop();
 }
+
+namespace {
+
+/// The configured backend with faults switched on from the test: servo commands refused (as a
+/// backend that has just seen the arm leave ENABLED answers), or writes failing (a link that
+/// cannot send).
+class FaultyRobotIo final : public RobotIo {
+ public:
+  explicit FaultyRobotIo(std::unique_ptr<RobotIo> inner) : inner_(std::move(inner)) {}
+  Status configure() override { return inner_->configure(); }
+  Status activate() override { return inner_->activate(); }
+  Status deactivate() override { return inner_->deactivate(); }
+  Status read(Timestamp now) override { return inner_->read(now); }
+  Status write(Timestamp now) override {
+    if (fail_writes.load()) return Status(StatusCode::kUnavailable, "write: link down");
+    return inner_->write(now);
+  }
+  const RobotState& state() const override { return inner_->state(); }
+  RobotIoCounters counters() const override { return inner_->counters(); }
+  Status state_command(StateCommand c) override { return inner_->state_command(c); }
+  Status servo_jp(const JointPositions& goal) override {
+    if (refuse_servo.load()) return Status(StatusCode::kUnavailable, "servo_jp: not enabled");
+    return inner_->servo_jp(goal);
+  }
+  Status jaw_servo_jp(double goal_rad) override { return inner_->jaw_servo_jp(goal_rad); }
+  Status move_jp(const JointPositions& goal) override { return inner_->move_jp(goal); }
+  Status hold() override { return inner_->hold(); }
+  Status state_command_supported(StateCommand c) const override {
+    return inner_->state_command_supported(c);
+  }
+  std::string_view backend() const override { return inner_->backend(); }
+
+  std::atomic<bool> refuse_servo{false}, fail_writes{false};
+
+ private:
+  std::unique_ptr<RobotIo> inner_;
+};
+
+}  // namespace
+
+TEST_CASE("pipeline: a refused servo command or a failed write faults the task and holds",
+          "[pipeline][threaded]") {
+  const bool refuse = GENERATE(true, false);
+  INFO((refuse ? "servo_jp refused" : "write failing"));
+  FaultyRobotIo* faulty = nullptr;
+  const app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  pipeline::PipelineConfig pc;
+  pc.control_realtime.fifo_priority = 50;
+  std::unique_ptr<pipeline::RealtimeRunner> runner =
+      app::make_pipeline(cfg, app::RunFiles{}, pc, {}, [&](std::unique_ptr<RobotIo> inner) {
+        auto f = std::make_unique<FaultyRobotIo>(std::move(inner));
+        faulty = f.get();
+        return f;
+      });
+  REQUIRE(faulty != nullptr);
+  (void)runner->start();
+  REQUIRE(wait_until(
+      *runner,
+      [&] {
+        const pipeline::RobotSnapshot& s = runner->robot();
+        return !s.stale && s.state == OperatingState::kEnabled && s.is_homed && !s.is_busy;
+      },
+      20s));
+  REQUIRE(runner->post({1, pipeline::CommandKind::kStartGrasp}));
+  REQUIRE(wait_until(
+      *runner, [&] { return runner->task().telemetry.state != control::TaskState::kIdle; }, 5s));
+  std::this_thread::sleep_for(300ms);  // under way
+  if (refuse) {
+    faulty->refuse_servo = true;
+  } else {
+    faulty->fail_writes = true;
+  }
+  std::optional<pipeline::RuntimeEvent> fault;
+  REQUIRE(wait_until(
+      *runner,
+      [&] {
+        while (std::optional<pipeline::RuntimeEvent> e = runner->poll_event()) {
+          if (e->type == "task_state" && e->to == "FAULT") fault = e;
+        }
+        return fault.has_value();
+      },
+      5s));
+  CHECK(fault->reason == "robot_io_error");
+  CHECK(fault->level == "error");
+  CHECK_THAT(fault->detail, Catch::Contains("failed commands or writes"));
+  CHECK(runner->robot().write_errors > 0);
+  // FAULT holds: with the backend working again, the arm stays where it is.
+  faulty->refuse_servo = false;
+  faulty->fail_writes = false;
+  std::this_thread::sleep_for(200ms);
+  const JointPositions q0 = runner->robot().measured;
+  std::this_thread::sleep_for(500ms);
+  CHECK((runner->robot().measured.vector() - q0.vector()).norm() < 1e-3);
+  CHECK(runner->task().telemetry.state == control::TaskState::kFault);
+  runner->stop();
+}
