@@ -1,4 +1,4 @@
-find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc tracking video)
+find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc tracking video videoio)
 
 add_library(needlepick_app_lib
   bench_command.cc
@@ -7,6 +7,7 @@ add_library(needlepick_app_lib
   cli.cc
   evaluate_command.cc
   kinematics_command.cc
+  render_command.cc
   run_command.cc
   system_config.cc
   track_command.cc)

@@ -10,22 +10,6 @@
 namespace needlepick::app {
 namespace {
 
-cv::Size parse_resolution(const std::string& text) {
-  const auto x = text.find('x');
-  int w = 0, h = 0;
-  try {
-    if (x == std::string::npos) throw std::invalid_argument("no x");
-    std::size_t used_w = 0, used_h = 0;
-    w = std::stoi(text.substr(0, x), &used_w);
-    h = std::stoi(text.substr(x + 1), &used_h);
-    if (used_w != x || used_h != text.size() - x - 1) throw std::invalid_argument("junk");
-  } catch (const std::exception&) {
-    throw usage_error("--resolution must be WIDTHxHEIGHT in pixels, e.g. 640x480, got '" + text +
-                      "'");
-  }
-  return {w, h};
-}
-
 std::vector<std::string> parse_peers(const std::string& text) {
   // "none" runs ours alone (an empty value would be easy to pass by accident).
   if (text == "none") return {};
@@ -50,7 +34,8 @@ nlohmann::json tracking_command(const std::vector<std::string>& raw) {
   options.frames = static_cast<int>(args.integer("frames", options.frames, 2, 100000));
   options.seed =
       static_cast<std::uint64_t>(args.integer("seed", 1, 0, std::numeric_limits<long long>::max()));
-  if (const auto r = args.optional("resolution")) options.resolution = parse_resolution(*r);
+  if (const auto r = args.optional("resolution"))
+    options.resolution = parse_resolution(*r, "--resolution");
   if (const auto p = args.optional("peers")) options.peers = parse_peers(*p);
   options.occlusion = !args.has("no-occlusion");
   options.threads = static_cast<int>(args.integer("threads", options.threads, 1, 64));

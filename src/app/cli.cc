@@ -6,6 +6,8 @@
 #include <charconv>
 #include <cmath>
 #include <iostream>
+#include <stdexcept>
+#include <string>
 
 namespace needlepick::app {
 namespace {
@@ -99,6 +101,21 @@ std::vector<double> parse_number_list(const std::string& text, const std::string
     start = comma + 1;
   }
   return out;
+}
+
+cv::Size parse_resolution(const std::string& text, const std::string& what) {
+  const auto x = text.find('x');
+  int w = 0, h = 0;
+  try {
+    if (x == std::string::npos) throw std::invalid_argument("no x");
+    std::size_t used_w = 0, used_h = 0;
+    w = std::stoi(text.substr(0, x), &used_w);
+    h = std::stoi(text.substr(x + 1), &used_h);
+    if (used_w != x || used_h != text.size() - x - 1) throw std::invalid_argument("junk");
+  } catch (const std::exception&) {
+    throw usage_error(what + " must be WIDTHxHEIGHT in pixels, e.g. 640x480, got '" + text + "'");
+  }
+  return {w, h};
 }
 
 std::vector<double> Arguments::numbers(const std::string& name, std::size_t count) const {

@@ -5,6 +5,7 @@
 #include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <opencv2/core/types.hpp>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -56,6 +57,9 @@ class Arguments {
 
 /// Parses a comma-separated list of finite numbers, naming `what` in errors.
 std::vector<double> parse_number_list(const std::string& text, const std::string& what);
+/// Parses an image size written WIDTHxHEIGHT (e.g. 640x480, pixels); a usage error naming
+/// `what` otherwise. Does not check the range.
+cv::Size parse_resolution(const std::string& text, const std::string& what);
 
 using Handler = std::function<nlohmann::json(const std::vector<std::string>& args)>;
 
