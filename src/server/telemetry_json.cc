@@ -121,7 +121,11 @@ nlohmann::json needle_json(const TelemetryContext& c, const pipeline::Perception
     for (int i = 0; i <= 16; ++i) arc.push_back(vec_json(X_RN * c.needle->point_N(i / 16.0)));
   }
   nlohmann::json position = nullptr;
-  if (have_pose) position = vec_json(X_RN.translation());
+  nlohmann::json pose = nullptr;
+  if (have_pose) {
+    position = vec_json(X_RN.translation());
+    pose = to_row_major(X_RN);
+  }
   return {{"state", state_slug(o.needle.state)},
           {"tracked", have_pose},
           {"markers_px",
@@ -129,6 +133,7 @@ nlohmann::json needle_json(const TelemetryContext& c, const pipeline::Perception
           {"markers_R_m", markers},
           {"arc_R_m", arc},
           {"position_m", position},
+          {"X_RN", pose},
           {"frame", "R"},
           {"markers_used", o.needle.markers_used},
           {"latency_ms", to_seconds(o.latency) * 1e3},
@@ -209,12 +214,19 @@ nlohmann::json status_json(const TelemetryContext& c, const pipeline::RobotSnaps
                            const pipeline::FrameChecksSnapshot& checks) {
   const nlohmann::json r = robot_json(c, robot);
   const nlohmann::json n = needle_json(c, perception);
-  nlohmann::json position = n.contains("position_m") ? n["position_m"] : nlohmann::json(nullptr);
+  const auto member = [&n](const char* key) {
+    return n.contains(key) ? n[key] : nlohmann::json(nullptr);
+  };
   return {{"task_state", std::string(control::task_state_name(task.telemetry.state))},
           {"phase", std::string(control::task_phase_name(task.telemetry.phase))},
           {"operating_state", r["operating_state"]},
           {"needle",
-           {{"tracked", n.value("tracked", false)}, {"position_m", position}, {"frame", "R"}}},
+           {{"tracked", n.value("tracked", false)},
+            {"state", n["state"]},
+            {"position_m", member("position_m")},
+            {"X_RN", member("X_RN")},
+            {"seq", member("seq")},
+            {"frame", "R"}}},
           {"measured_js", r["measured_js"]},
           {"jaw", {{"position", r["jaw"]["position"]}}},
           {"robot_stale", robot.stale},

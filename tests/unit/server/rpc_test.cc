@@ -135,3 +135,38 @@ TEST_CASE("status JSON carries the contract's fields", "[server]") {
   r.jaw_measured_rad = std::nan("");
   CHECK(status_json(c, r, p, t)["jaw"]["position"].is_null());
 }
+
+TEST_CASE("status JSON reports the needle pose in R through X_RE", "[server]") {
+  const NeedleModel needle;
+  TelemetryContext c;
+  c.needle = &needle;
+  c.backend = "sim";
+  c.X_RE = Pose(Eigen::Translation3d(0.01, -0.02, -0.15) *
+                Eigen::AngleAxisd(0.7, Vector3(1.0, 2.0, 3.0).normalized()));
+  pipeline::RobotSnapshot r;
+  pipeline::PerceptionSnapshot p;
+  p.valid = true;
+  p.output.seq = 41;
+  p.output.needle.state = NeedleTrackState::kTracked;
+  p.output.needle.X_EN =
+      Pose(Eigen::Translation3d(0.003, 0.001, 0.08) * Eigen::AngleAxisd(2.0, Vector3::UnitY()));
+  pipeline::TaskSnapshot t;
+  const nlohmann::json n = status_json(c, r, p, t)["needle"];
+  CHECK(n["tracked"] == true);
+  CHECK(n["state"] == "tracked");
+  CHECK(n["seq"] == 41);
+  CHECK(n["frame"] == "R");
+  const Pose X_RN = c.X_RE * p.output.needle.X_EN;
+  for (int i = 0; i < 4; ++i) {
+    for (int j = 0; j < 4; ++j) {
+      CHECK(n["X_RN"][i][j].get<double>() == Approx(X_RN.matrix()(i, j)).margin(1e-15));
+    }
+  }
+  CHECK(n["position_m"][2].get<double>() == Approx(X_RN.translation().z()).margin(1e-15));
+  p.output.needle.state = NeedleTrackState::kLost;
+  const nlohmann::json lost = status_json(c, r, p, t)["needle"];
+  CHECK(lost["tracked"] == false);
+  CHECK(lost["state"] == "lost");
+  CHECK(lost["X_RN"].is_null());
+  CHECK(lost["position_m"].is_null());
+}
