@@ -70,3 +70,12 @@ needlepick_add_test(NAME track_command_test
   LIBS needlepick_vision nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(track_command_test needlepick)
+
+# `needlepick run` with a video from `needlepick render --still` as its camera: /api/status
+# reports the needle pose of the files' ground truth (through the shipped calibration), and
+# start_grasp is refused in front of the sim robot unless camera.with_sim_robot. Real time, so
+# alone.
+add_test(NAME video_run_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/video_run_test.py
+    --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
+set_tests_properties(video_run_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)

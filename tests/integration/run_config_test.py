@@ -102,6 +102,20 @@ def images(width: int, height: int) -> Mutator:
     return mutate
 
 
+def video(width: int, height: int) -> Mutator:
+    """Three pairs of the simulated endoscope at width x height written by `needlepick render`
+    under rec/, and the system file's camera set to the two files."""
+    def mutate(root: pathlib.Path) -> None:
+        p = subprocess.run([BINARY[0], "render", "--out", str(root / "rec"), "--frames", "3",
+                            "--resolution", f"{width}x{height}"], stdin=subprocess.DEVNULL,
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, f"render failed: {p.stdout} {p.stderr[-400:]}"
+        set_json(SYSTEM, ["camera"], {"source": "video", "left": "rec/left.avi",
+                                      "right": "rec/right.avi"})(root)
+    return mutate
+
+
+BINARY: list[str] = []  # set by main(): the mutators above that run needlepick need it
 _HELD_SOCKETS = []
 
 
@@ -230,6 +244,8 @@ CASES = [
          SYSTEM, None, code="camera", message_has=("left stream", "/dev/needlepick-no-video0")),
     Case("camera: images not the calibrated size", images(320, 240), SYSTEM, None, also_run=True,
          code="camera", message_has=("left image", "320x240", "expected 640x480")),
+    Case("camera: video not the calibrated size", video(320, 240), SYSTEM, None, also_run=True,
+         code="camera", message_has=("left stream", "320x240", "expected 640x480")),
     # A backend that cannot configure stops `run` (never threads on a robot that is not there).
     Case("robot: dvrk port taken", dvrk_port_taken, SYSTEM, None, code="robot",
          message_has=("robot configure",), run_only=True),
@@ -291,6 +307,7 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=60.0, help="backstop per invocation, s")
     args = ap.parse_args()
     binary = os.path.abspath(args.binary)
+    BINARY.append(binary)
     failed: list[str] = []
     runs = 0
     with tempfile.TemporaryDirectory(prefix="needlepick_config_test_") as tmp:
