@@ -69,14 +69,16 @@ TRACK_TIMEOUT_S = 40.0
 #   disparity is ~2.3 mm of depth here, so a few hundredths of a pixel matter.
 # * Seen face-on, as this recording shows it, the normal rests on the middle marker's depth over a
 #   6.5 mm lever: 0.1 mm of depth noise is about 1 deg (docs/tracking.md, "Needle normal"), so a
-#   single frame's normal is off by a few degrees while the centre and the rotation about the
-#   normal (fixed by the 16 mm tip-tail chord) stay within tenths. Measured with `track` on such
+#   single frame's normal is off by a few degrees while the centre stays within tenths of a
+#   millimetre and the rotation about the normal (fixed by the 16 mm tip-tail chord) within
+#   tenths of a degree. Measured with `track` on such
 #   recordings (seeds 3 and 4, JPEG quality 80-100): centre 0.10-0.14 mm mean, 0.33 mm max;
 #   rotation 1.4-1.9 deg mean, 4.2 deg max, all of it in the normal.
 # Hence, per frame, 0.6 mm for the centre (the tracker's 0.5 mm marker goal plus the
 # calibration's ~0.1 mm), which a needle 1 mm off in depth, the weak direction, fails; 6 deg for
 # the rotation, which a normal tilted by 10 deg fails; and over the frames a mean rotation error
-# of 3 deg (the normal goal, met on the mean). A tip-tail swap (180 deg) fails by far.
+# of 3 deg (docs/tracking.md's goal "needle normal within 3 deg", met on the mean). A tip-tail
+# swap (180 deg) fails by far.
 POSITION_TOLERANCE_M = 0.6e-3
 ROTATION_TOLERANCE_RAD = math.radians(6.0)
 MEAN_ROTATION_TOLERANCE_RAD = math.radians(3.0)
