@@ -31,6 +31,7 @@
 #include "core/spsc_queue.h"
 #include "core/time.h"
 #include "kinematics/psm_model.h"
+#include "pipeline/controller_port.h"
 #include "pipeline/rt_thread.h"
 #include "pipeline/thread_timing.h"
 #include "robot_io/robot_io.h"
@@ -44,121 +45,6 @@
 #include "vision/vision_config.h"
 
 namespace needlepick::pipeline {
-
-/// Robot state as a trivially copyable snapshot (copying a RobotState could allocate).
-struct RobotSnapshot {
-  OperatingState state = OperatingState::kDisabled;
-  bool is_homed = false;
-  bool is_busy = false;
-  std::array<char, 64> sub_state{};
-  JointPositions measured;
-  JointPositions setpoint;
-  double jaw_measured_rad = 0.0;
-  double jaw_setpoint_rad = 0.0;
-  bool stale = true;
-  Timestamp stamp{0};
-  std::uint64_t seq = 0;
-  /// The joint stage's mode this tick.
-  control::JointControlMode joint_mode = control::JointControlMode::kIdle;
-  /// The backend's link counters (staleness episodes, rejected, duplicated, reordered items).
-  RobotIoCounters link;
-  /// RobotState::link_problem ("" when none): why the backend will not let the arm move.
-  std::array<char, 512> link_problem{};
-  bool link_problem_is_config = false;
-  /// Failed RobotIo calls of the control thread so far: read() (stale or unusable state: the
-  /// joint stage commands nothing and the task holds), write() and refused servo commands (the
-  /// task faults and the arm is held) and state commands (enable, home, …; bring-up repeats
-  /// them).
-  std::uint64_t read_errors = 0, write_errors = 0, command_errors = 0;
-  RobotState to_state() const;
-};
-/// Copies `state` measured at `now` into `snap` (everything but the joint mode and the counters,
-/// which the caller keeps). Never allocates.
-void update_robot_snapshot(RobotSnapshot& snap, const RobotState& state, Timestamp now);
-
-/// What the estimation thread produced for one frame, without the images.
-struct PerceptionSnapshot {
-  bool valid = false;
-  PerceptionOutput output;
-};
-
-struct FrameSnapshot {
-  std::uint64_t seq = 0;
-  Timestamp capture_stamp{0};
-  cv::Mat left, right;
-};
-
-/// A frame with the perception made from it (estimation thread): an image, its overlays and the
-/// needle pose with one capture stamp, so that a viewer pairs them (Foxglove pairs by stamp).
-struct PerceivedSnapshot {
-  FrameSnapshot frame;
-  PerceptionSnapshot perception;
-};
-
-/// The camera as the pipeline saw it: the source's own counters (capture thread) and what the
-/// frame check and the stereo re-pairing refused (tracking thread). Trivially copyable.
-struct CameraSnapshot {
-  /// Pairs the source delivered, and its refusals (see StereoSourceStats).
-  std::uint64_t pairs = 0;
-  std::uint64_t unpaired = 0, out_of_sync = 0, bad_frames = 0;
-  /// `next()` calls that gave no pair (dropped frames, decoding errors, refusals above).
-  std::uint64_t source_errors = 0;
-  /// The source can deliver nothing more (end of a file or of an image folder, device gone).
-  bool exhausted = false;
-  /// Left minus right source stamp of the last pair delivered. Unit: s.
-  double last_skew_s = 0.0;
-  std::array<char, 160> last_source_error{};
-};
-struct FrameChecksSnapshot {
-  /// Pairs that reached the tracker, and those refused before it: no pair with matching
-  /// stamps after re-pairing, a frozen camera, eyes out of sync, wrong size or type.
-  std::uint64_t checked = 0;
-  std::uint64_t refused_unpaired = 0, refused_frozen = 0, refused_skew = 0, refused_format = 0;
-  /// Pairs the re-pairing put back together after one eye lagged.
-  std::uint64_t repaired = 0;
-  std::array<char, 160> last_refusal{};
-};
-
-struct TaskSnapshot {
-  control::TaskTelemetry telemetry;
-  Timestamp stamp{0};
-  /// The tool band as observed in the frame captured at `tool_frame_stamp` (0: not looked for
-  /// in this step).
-  ToolMarkerObservation tool;
-  Timestamp tool_frame_stamp{0};
-};
-
-enum class ThreadId { kCapture, kTracking, kEstimation, kTask, kControl };
-inline constexpr std::size_t kThreadCount = 5;
-const char* thread_name(ThreadId id);
-
-struct PipelineTiming {
-  std::array<TimingStats, kThreadCount> threads{};
-  std::uint64_t frame_drops = 0, tracked_drops = 0, perception_drops = 0, event_drops = 0;
-  std::size_t frame_depth = 0, tracked_depth = 0, perception_depth = 0;
-  double glass_to_servo_median_s = 0.0;
-  double glass_to_servo_p99_s = 0.0;
-  std::uint64_t glass_to_servo_count = 0;
-};
-
-/// Commands from the server to the task thread.
-enum class CommandKind { kStartGrasp, kAbort, kReset, kHome, kEnable, kDisable };
-struct Command {
-  std::uint64_t id = 0;
-  CommandKind kind = CommandKind::kAbort;
-};
-struct CommandReply {
-  std::uint64_t id = 0;
-  Status status;
-  std::string state_after;
-};
-
-struct RuntimeEvent {
-  Timestamp stamp{0};
-  std::string type;  // "task_state", "task_finished", "log"
-  std::string from, to, reason, detail;
-  std::string level;  // "info", "warning" (to ABORTED) or "error" (to FAULT)
-};
 
 struct PipelineConfig {
   double control_rate_hz = 1000.0;
@@ -187,7 +73,7 @@ struct PipelineConfig {
   StereoResyncConfig resync;
 };
 
-class RealtimeRunner {
+class RealtimeRunner final : public ControllerPort {
  public:
   /// Throws std::invalid_argument for inconsistent parts (no robot, no camera, a camera whose
   /// image size is not the calibration's).
@@ -208,25 +94,25 @@ class RealtimeRunner {
 
   // --- server side (one thread) ---
   /// Queues a command for the task thread; false when the queue is full.
-  bool post(const Command& command) { return commands_.try_push(command); }
-  std::optional<CommandReply> poll_reply() { return replies_.try_pop(); }
-  std::optional<RuntimeEvent> poll_event() { return events_.try_pop(); }
+  bool post(const Command& command) override { return commands_.try_push(command); }
+  std::optional<CommandReply> poll_reply() override { return replies_.try_pop(); }
+  std::optional<RuntimeEvent> poll_event() override { return events_.try_pop(); }
   /// Newest values (each has this single reader).
-  const RobotSnapshot& robot() { return robot_for_server_.read(); }
-  const PerceptionSnapshot& perception() { return perception_for_server_.read(); }
-  const TaskSnapshot& task() { return task_for_server_.read(); }
-  const FrameSnapshot& frame() { return frame_for_server_.read(); }
-  const PerceivedSnapshot& perceived() { return perceived_for_server_.read(); }
-  const CameraSnapshot& camera() { return camera_for_server_.read(); }
-  const FrameChecksSnapshot& frame_checks() { return checks_for_server_.read(); }
-  PipelineTiming timing();
+  const RobotSnapshot& robot() override { return robot_for_server_.read(); }
+  const PerceptionSnapshot& perception() override { return perception_for_server_.read(); }
+  const TaskSnapshot& task() override { return task_for_server_.read(); }
+  const FrameSnapshot& frame() override { return frame_for_server_.read(); }
+  const PerceivedSnapshot& perceived() override { return perceived_for_server_.read(); }
+  const CameraSnapshot& camera() override { return camera_for_server_.read(); }
+  const FrameChecksSnapshot& frame_checks() override { return checks_for_server_.read(); }
+  PipelineTiming timing() override;
 
-  const PsmModel& model() const { return model_; }
-  const NeedleModel& needle_model() const { return needle_model_; }
-  const Pose& X_RE() const { return X_RE_; }
-  const Pose& X_RW() const { return X_RW_; }
-  const StereoRig& rig() const { return rig_; }
-  std::string_view backend() const { return backend_; }
+  const PsmModel& model() const override { return model_; }
+  const NeedleModel& needle_model() const override { return needle_model_; }
+  const Pose& X_RE() const override { return X_RE_; }
+  const Pose& X_RW() const override { return X_RW_; }
+  const StereoRig& rig() const override { return rig_; }
+  std::string_view backend() const override { return backend_; }
   /// `enable`/`home` commands the bring-up repeated because the arm had not answered (lost on
   /// the link).
   /// The backend, for its configuration-only queries (state_command_supported); any thread.
@@ -236,7 +122,7 @@ class RealtimeRunner {
   /// (never enabled and homed behind the operator's back).
   bool bringup_found_fault() const { return bringup_found_fault_.load(std::memory_order_relaxed); }
   /// The workspace boards in R when known (for the 3D view).
-  const std::vector<std::array<Vector3, 4>>& planes_R() const { return config_.planes_R; }
+  const std::vector<std::array<Vector3, 4>>& planes_R() const override { return config_.planes_R; }
 
  private:
   struct TrackedFrame {

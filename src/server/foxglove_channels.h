@@ -15,8 +15,8 @@
 
 #include "core/frames.h"
 #include "core/time.h"
+#include "pipeline/controller_port.h"
 #include "pipeline/mcap_recorder.h"
-#include "pipeline/realtime_runner.h"
 #include "server/foxglove_protocol.h"
 #include "server/telemetry_json.h"
 

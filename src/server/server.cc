@@ -98,7 +98,7 @@ struct Outgoing {
 class Session;
 
 struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
-  Impl(ServerConfig c, pipeline::RealtimeRunner& r)
+  Impl(ServerConfig c, pipeline::ControllerPort& r)
       : config(std::move(c)), runner(r), acceptor(io), timer(io), signals(io) {
     context.model = &runner.model();
     context.needle = &runner.needle_model();
@@ -122,7 +122,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
       static_cast<std::int64_t>(wall_ns()) - pipeline::monotonic_now().count();
 
   ServerConfig config;
-  pipeline::RealtimeRunner& runner;
+  pipeline::ControllerPort& runner;
   net::io_context io;
   tcp::acceptor acceptor;
   net::steady_timer timer;
@@ -999,7 +999,7 @@ void Server::Impl::on_tick() {
   });
 }
 
-Server::Server(ServerConfig config, pipeline::RealtimeRunner& runner)
+Server::Server(ServerConfig config, pipeline::ControllerPort& runner)
     : impl_(std::make_shared<Impl>(std::move(config), runner)) {}
 
 Server::~Server() { stop(); }

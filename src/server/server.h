@@ -1,6 +1,7 @@
 // The HTTP + WebSocket server on one port (DESIGN B3, issue 7), on Boost.Beast, single-threaded:
 // whoever calls run() is the io thread (needlepick run's main thread). It reads the pipeline only
-// through RealtimeRunner's latest values and queues, so it can never block the pipeline.
+// through the controller's port (pipeline::ControllerPort: latest values and queues), so it can
+// never block the pipeline.
 //
 //   GET /                 the status page (web/index.html); static files of web/; /vendor/X
 //                         serves web/node_modules/X (npm libraries, never committed)
@@ -26,8 +27,8 @@
 #include <vector>
 
 #include "core/status.h"
+#include "pipeline/controller_port.h"
 #include "pipeline/mcap_recorder.h"
-#include "pipeline/realtime_runner.h"
 
 namespace needlepick::server {
 
@@ -74,7 +75,7 @@ struct ServerStats {
 
 class Server {
  public:
-  Server(ServerConfig config, pipeline::RealtimeRunner& runner);
+  Server(ServerConfig config, pipeline::ControllerPort& runner);
   ~Server();
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;

@@ -5,7 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "pipeline/realtime_runner.h"
+#include "pipeline/controller_port.h"
 
 namespace needlepick::server {
 
