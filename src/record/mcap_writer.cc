@@ -2,44 +2,22 @@
 // website/docs/spec/index.md). Section names below are the specification's.
 #include "record/mcap_writer.h"
 
-#include <zlib.h>
-
 #include <cerrno>
 #include <limits>
 #include <system_error>
 #include <utility>
 
+#include "record/mcap_format.h"
+
 namespace needlepick::record {
 
 namespace {
 
-// "Magic": 0x89, M, C, A, P, major version '0', \r, \n — at both ends of the file.
-constexpr std::string_view kMagic{"\x89MCAP0\r\n", 8};
+using namespace mcap;
 
-// "Records": the opcodes this writer emits.
-enum class Opcode : std::uint8_t {
-  kHeader = 0x01,
-  kFooter = 0x02,
-  kSchema = 0x03,
-  kChannel = 0x04,
-  kMessage = 0x05,
-  kChunk = 0x06,
-  kMessageIndex = 0x07,
-  kChunkIndex = 0x08,
-  kStatistics = 0x0B,
-  kSummaryOffset = 0x0E,
-  kDataEnd = 0x0F,
-};
-
-// Bytes before a record's content: the opcode (1) and the uint64 content length (8).
-constexpr std::uint64_t kRecordPrefixBytes = 1 + 8;
-// Message record content before its data: channel_id, sequence, log_time, publish_time.
-constexpr std::uint64_t kMessageFixedBytes = 2 + 4 + 8 + 8;
 // Chunk record content around its records, uncompressed (compression ""): message_start_time,
 // message_end_time, uncompressed_size, uncompressed_crc, compression (4 + 0), records length.
 constexpr std::uint64_t kChunkFixedBytes = 8 + 8 + 8 + 4 + 4 + 8;
-// Footer content: summary_start, summary_offset_start, summary_crc.
-constexpr std::uint64_t kFooterContentBytes = 8 + 8 + 4;
 // One Message Index entry (Tuple<Timestamp, uint64>), one Map<uint16, uint64> entry.
 constexpr std::uint64_t kIndexEntryBytes = 8 + 8;
 constexpr std::uint64_t kMapU16U64EntryBytes = 2 + 8;
@@ -79,12 +57,6 @@ std::string make_record(Opcode opcode, std::string_view content) {
   put_le(record, static_cast<std::uint64_t>(content.size()));
   record.append(content);
   return record;
-}
-
-std::uint32_t crc32_update(std::uint32_t crc, std::string_view bytes) {
-  // crc32_z takes a size_t length, so records above 4 GiB need no splitting.
-  return static_cast<std::uint32_t>(
-      crc32_z(crc, reinterpret_cast<const Bytef*>(bytes.data()), bytes.size()));
 }
 
 Status too_long(std::string_view what, std::size_t size_bytes) {

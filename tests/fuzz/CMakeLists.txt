@@ -8,7 +8,7 @@
 # Otherwise: each target is linked with corpus_runner.cc into a test that replays its corpus
 # (the seeds and the regression inputs of past findings) in every build, with g++ and under
 # ASan+UBSan.
-set(NEEDLEPICK_FUZZ_TARGETS rpc_request foxglove_message crtk_datagram config)
+set(NEEDLEPICK_FUZZ_TARGETS rpc_request foxglove_message crtk_datagram config mcap_reader)
 
 if(NEEDLEPICK_FUZZ)
   find_package(OpenCV 4.6 REQUIRED COMPONENTS core video)
@@ -22,8 +22,14 @@ if(NEEDLEPICK_FUZZ)
     ${src}/control/task_config.cc
     ${src}/vision/needle_model.cc
     ${src}/vision/vision_config.cc
-    ${src}/app/system_config.cc)
-  target_link_libraries(needlepick_fuzz_parsers PUBLIC needlepick_core ${OpenCV_LIBS})
+    ${src}/app/system_config.cc
+    ${src}/record/mcap_reader.cc)
+  find_package(ZLIB REQUIRED)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(NEEDLEPICK_ZSTD REQUIRED IMPORTED_TARGET libzstd)
+  pkg_check_modules(NEEDLEPICK_LZ4 REQUIRED IMPORTED_TARGET liblz4)
+  target_link_libraries(needlepick_fuzz_parsers PUBLIC needlepick_core ${OpenCV_LIBS}
+    ZLIB::ZLIB PkgConfig::NEEDLEPICK_ZSTD PkgConfig::NEEDLEPICK_LZ4)
   # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
   target_include_directories(needlepick_fuzz_parsers SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
   target_compile_definitions(needlepick_fuzz_parsers PRIVATE
@@ -33,11 +39,13 @@ if(NEEDLEPICK_FUZZ)
   set(libs_foxglove_message needlepick_fuzz_parsers)
   set(libs_crtk_datagram needlepick_fuzz_parsers)
   set(libs_config needlepick_fuzz_parsers)
+  set(libs_mcap_reader needlepick_fuzz_parsers)
 else()
   set(libs_rpc_request needlepick_server)
   set(libs_foxglove_message needlepick_server)
   set(libs_crtk_datagram needlepick_robot_io_api)
   set(libs_config needlepick_app_lib needlepick_control needlepick_vision)
+  set(libs_mcap_reader needlepick_record)
 endif()
 
 foreach(name IN LISTS NEEDLEPICK_FUZZ_TARGETS)

@@ -70,3 +70,15 @@ needlepick_add_test(NAME track_command_test
   LIBS needlepick_vision nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(track_command_test needlepick)
+
+# Our MCAP reader on files of Foxglove's writer (npm @mcap/core): chunked, zstd and lz4 chunks
+# (compressed by the zstd and lz4 tools), unchunked, without summary, cut short, damaged — read
+# back exactly through the mcap_read_dump driver.
+add_executable(mcap_read_dump mcap_read_dump.cc)
+target_link_libraries(mcap_read_dump PRIVATE needlepick_record nlohmann_json::nlohmann_json)
+set_target_properties(mcap_read_dump PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+needlepick_target(mcap_read_dump)
+add_test(NAME mcap_interop_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_interop_test.mjs
+    --reader $<TARGET_FILE:mcap_read_dump> --out ${CMAKE_BINARY_DIR}/artifacts/mcap_interop)
+set_tests_properties(mcap_interop_test PROPERTIES TIMEOUT 120 LABELS integration)
