@@ -155,7 +155,14 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(
 
 std::unique_ptr<StereoSource> open_camera(const CameraConfig& cam, cv::Size image_size) {
   StereoSourceConfig sc;
-  if (cam.source == "images") {
+  if (cam.source == "mcap") {
+    sc.kind = "mcap";
+    sc.mcap.file = cam.file;
+    sc.mcap.speed = cam.speed;
+    sc.mcap.max_skew_s = cam.max_skew_s;
+    sc.mcap.width_px = image_size.width;
+    sc.mcap.height_px = image_size.height;
+  } else if (cam.source == "images") {
     sc.kind = "image_sequence";
     sc.image_sequence.left_glob = cam.left;
     sc.image_sequence.right_glob = cam.right;

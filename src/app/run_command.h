@@ -32,7 +32,8 @@ struct RunFiles {
 /// calibration (checked), vision and task configs, and the configured camera — or `camera`
 /// when given (treated as a real one). Starts nothing. Throws ConfigError naming the file and
 /// field, CliError "camera" for a camera that cannot be opened.
-/// Opens a real camera ("video", "images", "device", "gstreamer") delivering `image_size`.
+/// Opens a real camera ("video", "images", "device", "gstreamer", "mcap") delivering
+/// `image_size`.
 /// Throws CliError "camera" naming the eye and the reason when it cannot be opened or its
 /// images are another size.
 std::unique_ptr<StereoSource> open_camera(const CameraConfig& camera, cv::Size image_size);

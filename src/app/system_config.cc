@@ -14,17 +14,41 @@ std::filesystem::path default_system_config_path() {
 
 CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::path& dir) {
   CameraConfig c;
-  c.source = section.choice("source", {"sim", "video", "images", "device", "gstreamer"}, "sim");
+  c.source =
+      section.choice("source", {"sim", "video", "images", "device", "gstreamer", "mcap"}, "sim");
   const bool real = c.source != "sim";
+  const bool recording = c.source == "mcap";
+  if (recording) {
+    for (const char* key : {"left", "right"}) {
+      if (section.has(key)) section.fail(key, "the mcap source reads both eyes from \"file\"");
+    }
+    if (section.has("frame_rate_hz")) {
+      section.fail("frame_rate_hz",
+                   "the mcap source plays at the recording's own spacing or at full speed "
+                   "(\"speed\")");
+    }
+    c.file = section.string("file");
+    if (c.file.empty()) section.fail("file", "must not be empty");
+    if (c.file.is_relative()) c.file = dir / c.file;
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(c.file, ec)) {
+      section.fail("file", "file " + c.file.string() + " does not exist");
+    }
+    c.speed = section.choice("speed", {"recorded", "full"}, c.speed);
+  } else {
+    for (const char* key : {"file", "speed"}) {
+      if (section.has(key)) section.fail(key, "is for source \"mcap\" only");
+    }
+  }
   c.layout = section.choice("layout", {"two_streams", "side_by_side"}, c.layout);
   if (c.layout == "side_by_side" && c.source != "video" && c.source != "device") {
     section.fail("layout", "side_by_side is for the video and device sources only");
   }
   const bool one_stream = c.layout == "side_by_side";
   for (const char* key : {"left", "right"}) {
-    const bool needed = real && !(one_stream && std::string_view(key) == "right");
+    const bool needed = real && !recording && !(one_stream && std::string_view(key) == "right");
     if (!needed) {
-      if (section.has(key)) {
+      if (section.has(key) && !recording) {
         section.fail(key, c.source == "sim" ? "the sim camera takes no files"
                                             : "a side_by_side stream has no separate right eye");
       }
@@ -45,8 +69,8 @@ CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::p
   c.with_sim_robot = section.boolean("with_sim_robot", false);
   if (!real && section.has("with_sim_robot")) {
     section.fail("with_sim_robot",
-                 "is for a real camera (source video, images, device or "
-                 "gstreamer) in front of the sim robot");
+                 "is for a real camera (source video, images, device, gstreamer or "
+                 "mcap) in front of the sim robot");
   }
   ConfigReader sim = section.optional_object("sim");
   if (real && section.has("sim")) section.fail("sim", "is for source \"sim\" only");

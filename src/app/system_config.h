@@ -18,8 +18,14 @@ struct CameraConfig {
   /// "sim" (the simulated endoscope films the simulated scene), "video" (two files, or one
   /// side-by-side file), "images" (two globs, each eye's files sorted by name and paired by
   /// position), "device" (two V4L2 devices, or one side-by-side), "gstreamer" (one pipeline per
-  /// eye ending in appsink). Default "sim".
+  /// eye ending in appsink), "mcap" (the images of a recording, `file`). Default "sim".
   std::string source = "sim";
+  /// mcap: the recording (e.g. of `needlepick run --record`; relative paths resolve against the
+  /// system file), whose /camera/left/image and /camera/right/image are played back.
+  std::filesystem::path file;
+  /// mcap: "recorded" (at the recording's frame spacing) or "full" (as fast as perception
+  /// takes the pairs). Default "recorded".
+  std::string speed = "recorded";
   /// Per eye: files (video; relative paths resolve against the system file), globs (images),
   /// device paths such as /dev/video0 (device) or pipelines (gstreamer). With
   /// layout "side_by_side" only `left`, which holds both eyes.

@@ -11,6 +11,7 @@
 
 #include "core/config.h"
 #include "core/statistics.h"
+#include "vision/mcap_stereo_source.h"
 #include "vision/perception.h"
 #include "vision/stereo_rig.h"
 #include "vision/stereo_source.h"
@@ -68,9 +69,33 @@ std::unique_ptr<StereoSource> open_source(const std::string& left, const std::st
   }
 }
 
+/// A recording's image channels, read as fast as perception takes them.
+std::unique_ptr<StereoSource> open_recording(const std::string& file, cv::Size size) {
+  StereoSourceConfig sc;
+  sc.kind = "mcap";
+  sc.mcap.file = file;
+  sc.mcap.speed = "full";
+  sc.mcap.width_px = size.width;
+  sc.mcap.height_px = size.height;
+  try {
+    return make_stereo_source(sc);
+  } catch (const std::invalid_argument& e) {
+    throw usage_error(e.what());
+  } catch (const std::runtime_error& e) {
+    throw CliError("camera", e.what(), 1);
+  }
+}
+
 nlohmann::json track(const std::vector<std::string>& raw) {
-  const Arguments args(
-      raw, {"left", "right", "stereo", "needle", "vision", "out", "max-frames", "frame-rate"});
+  const Arguments args(raw, {"left", "right", "mcap", "stereo", "needle", "vision", "out",
+                             "max-frames", "frame-rate"});
+  const bool from_recording = args.has("mcap");
+  if (from_recording && (args.has("left") || args.has("right"))) {
+    throw usage_error("--mcap and --left/--right are exclusive: give a recording or two eyes");
+  }
+  if (from_recording && args.has("frame-rate")) {
+    throw usage_error("--frame-rate is for --left/--right: a recording carries its own stamps");
+  }
   const StereoRig rig = StereoRig::load(args.required("stereo"));
   VisionConfig vision =
       load_vision_config(args.optional("vision").value_or(default_vision_config_path().string()));
@@ -82,7 +107,9 @@ nlohmann::json track(const std::vector<std::string>& raw) {
     throw usage_error("--frame-rate must be in (0, 1000] Hz");
   }
   std::unique_ptr<StereoSource> source =
-      open_source(args.required("left"), args.required("right"), rate[0], rig.image_size());
+      from_recording
+          ? open_recording(*args.optional("mcap"), rig.image_size())
+          : open_source(args.required("left"), args.required("right"), rate[0], rig.image_size());
   std::ofstream out;
   if (const auto file = args.optional("out")) {
     out.open(*file);
@@ -147,7 +174,7 @@ nlohmann::json track(const std::vector<std::string>& raw) {
   if (out.is_open() && !out.flush())
     throw CliError("io", "cannot write " + *args.optional("out"), 1);
   if (frames == 0) throw CliError("camera", "no stereo pair could be read", 1);
-  return {
+  nlohmann::json summary = {
       {"frames", frames},
       {"tracked", tracked},
       {"partial", partial},
@@ -160,6 +187,19 @@ nlohmann::json track(const std::vector<std::string>& raw) {
       {"wall_s", wall_s},
       {"image_size_px", {rig.image_size().width, rig.image_size().height}},
       {"results", std::move(results)}};
+  if (const auto* recording = dynamic_cast<const McapStereoSource*>(source.get())) {
+    const StereoSourceStats& st = recording->stats();
+    summary["recording"] = {{"file", *args.optional("mcap")},
+                            {"indexed", recording->indexed()},
+                            {"truncation", recording->truncation()},
+                            {"left_images", recording->left_images()},
+                            {"right_images", recording->right_images()},
+                            {"pairs", st.pairs_delivered},
+                            {"unpaired", st.unpaired},
+                            {"out_of_sync", st.out_of_sync},
+                            {"bad_frames", st.bad_frames}};
+  }
+  return summary;
 }
 
 }  // namespace
@@ -167,17 +207,21 @@ nlohmann::json track(const std::vector<std::string>& raw) {
 std::vector<Subcommand> track_commands() {
   return {
       {"track",
-       "needlepick track --left GLOB|VIDEO --right GLOB|VIDEO --stereo stereo.yaml "
-       "[--needle needle.json] [--vision vision.json] [--out results.jsonl] [--max-frames N] "
-       "[--frame-rate HZ]",
+       "needlepick track (--left GLOB|VIDEO --right GLOB|VIDEO | --mcap FILE.mcap) --stereo "
+       "stereo.yaml [--needle needle.json] [--vision vision.json] [--out results.jsonl] "
+       "[--max-frames N] [--frame-rate HZ]",
        "Runs perception alone (frame check, marker tracking, triangulation, needle pose) on "
        "recorded stereo images: two globs (each eye's files sorted by name, paired by "
-       "position) or two video files, of the size the stereo calibration (calibrate stereo) "
-       "was made for. Prints the counts of tracked, partial and lost pairs, the throughput of "
+       "position), two video files, or (--mcap) the /camera/left/image and /camera/right/image "
+       "channels of an MCAP recording such as `run --record` writes (eyes paired by log time, "
+       "the tracker clocked by the recording's stamps; \"recording\" in the output counts its "
+       "images and refused pairs), of the size the stereo calibration (calibrate stereo) was "
+       "made for. Prints the counts of tracked, partial and lost pairs, the throughput of "
        "perception on one core (pairs_per_s), its latency per pair, and per pair the markers "
        "(tip, middle, tail), the needle centre, normal and pose X_EN in the left camera frame "
        "E, in metres. --needle: the needle fields of vision.json in a file of their own; "
-       "--out: the same results as JSON lines; --frame-rate: the images' rate (default 25).",
+       "--out: the same results as JSON lines; --frame-rate: the rate of --left/--right images "
+       "(default 25).",
        track},
   };
 }

@@ -280,6 +280,7 @@ void RealtimeRunner::capture_loop() {
   // Recorded sources (and the simulator) are paced at their frame rate; a live one blocks in
   // next() until the driver has a frame.
   const std::optional<Duration> period = source_->frame_period();
+  const bool paced_by_consumer = source_->paced_by_consumer();
   ThreadTiming timing(period ? to_seconds(*period) : 0.0);
   Timestamp deadline = monotonic_now();
   CameraSnapshot camera;
@@ -287,6 +288,12 @@ void RealtimeRunner::capture_loop() {
     if (period) {
       deadline += *period;
       sleep_until(deadline);
+    }
+    // A recording played at full speed: the next pair once tracking has taken one, so that
+    // none is dropped for a full queue.
+    while (paced_by_consumer && frames_.size() >= frames_.capacity() &&
+           !stop_.load(std::memory_order_relaxed)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     const Timestamp now = monotonic_now();
     timing.begin(now, period ? std::max(0.0, to_seconds(now - deadline)) : 0.0);

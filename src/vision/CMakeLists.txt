@@ -7,6 +7,7 @@ add_library(needlepick_vision
   image_pose_fit.cc
   image_sequence_stereo_source.cc
   marker_detector.cc
+  mcap_stereo_source.cc
   marker_tracker.cc
   needle_estimator.cc
   needle_model.cc
@@ -21,7 +22,7 @@ add_library(needlepick_vision
 target_include_directories(needlepick_vision PUBLIC ${CMAKE_SOURCE_DIR}/src)
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(needlepick_vision PUBLIC needlepick_core ${OpenCV_LIBS})
+target_link_libraries(needlepick_vision PUBLIC needlepick_core needlepick_record ${OpenCV_LIBS})
 target_compile_definitions(needlepick_vision PRIVATE
   NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_vision)

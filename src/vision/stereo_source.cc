@@ -3,6 +3,7 @@
 #include <stdexcept>
 
 #include "vision/image_sequence_stereo_source.h"
+#include "vision/mcap_stereo_source.h"
 #include "vision/video_stereo_source.h"
 
 namespace needlepick {
@@ -14,8 +15,9 @@ std::unique_ptr<StereoSource> make_stereo_source(const StereoSourceConfig& confi
   if (config.kind == "image_sequence") {
     return std::make_unique<ImageSequenceStereoSource>(config.image_sequence);
   }
+  if (config.kind == "mcap") return std::make_unique<McapStereoSource>(config.mcap);
   throw std::invalid_argument("unknown stereo source kind '" + config.kind +
-                              "' (built in: video, image_sequence)");
+                              "' (built in: video, image_sequence, mcap)");
 }
 
 }  // namespace needlepick

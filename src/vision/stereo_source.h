@@ -1,8 +1,9 @@
 // Where stereo frame pairs come from: a video (two files/devices or one side-by-side stream),
-// a folder of image pairs, or (in firmware_sim) the simulated endoscope. Sources are plain
-// objects polled by the pipeline; they own no threads. A pair whose eyes do not belong together
-// (one side missing, indices or timestamps apart by more than the tolerance) is never delivered:
-// `next()` reports it as a kStale status and counts it, and the following call moves on.
+// a folder of image pairs, an MCAP recording's image channels, or (in firmware_sim) the
+// simulated endoscope. Sources are plain objects polled by the pipeline; they own no threads. A
+// pair whose eyes do not belong together (one side missing, indices or timestamps apart by more
+// than the tolerance) is never delivered: `next()` reports it as a kStale status and counts it, and
+// the following call moves on.
 #pragma once
 
 #include <cstdint>
@@ -67,6 +68,10 @@ class StereoSource {
   /// paced at their frame rate by the caller; live ones (devices, capture pipelines) return
   /// nullopt because `next()` blocks until the driver has the next frame.
   virtual std::optional<Duration> frame_period() const { return std::nullopt; }
+  /// True for a recording played as fast as it is consumed: frame_period() is nullopt and
+  /// next() never blocks, so the caller asks for a pair only once the previous one was taken
+  /// (a live source would drop pairs instead). Default false.
+  virtual bool paced_by_consumer() const { return false; }
 };
 
 /// Options of VideoStereoSource.
@@ -112,12 +117,32 @@ struct ImageSequenceOptions {
   int height_px = 0;
 };
 
+/// Options of McapStereoSource.
+struct McapSourceOptions {
+  /// The MCAP recording (e.g. of `needlepick run --record`).
+  std::filesystem::path file;
+  /// Channels of foxglove.CompressedImage messages (JSON) of each eye. Defaults
+  /// "/camera/left/image" and "/camera/right/image", as `run` records them.
+  std::string left_topic = "/camera/left/image";
+  std::string right_topic = "/camera/right/image";
+  /// "recorded": delivered at the recording's frame spacing (the median spacing of its left
+  /// images); "full": as fast as the caller takes them. Default "recorded".
+  std::string speed = "recorded";
+  /// Largest difference between the log times of a left and a right image still paired.
+  /// Unit: s. Default 0.02.
+  double max_skew_s = 0.02;
+  /// Expected per-eye image size; 0x0 accepts whatever the first images have. Unit: px.
+  int width_px = 0;
+  int height_px = 0;
+};
+
 /// Which source to build, as read from the system configuration.
 struct StereoSourceConfig {
-  /// "video", "image_sequence", or a kind registered by another module ("synthetic").
+  /// "video", "image_sequence", "mcap", or a kind registered by another module ("synthetic").
   std::string kind = "video";
   VideoSourceOptions video;
   ImageSequenceOptions image_sequence;
+  McapSourceOptions mcap;
 };
 
 /// Builders for kinds this library does not implement (the simulated endoscope lives in

@@ -82,3 +82,12 @@ add_test(NAME mcap_interop_test
   COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_interop_test.mjs
     --reader $<TARGET_FILE:mcap_read_dump> --out ${CMAKE_BINARY_DIR}/artifacts/mcap_interop)
 set_tests_properties(mcap_interop_test PROPERTIES TIMEOUT 120 LABELS integration)
+
+# A recorded run replayed through perception: `run --record`, then `track --mcap` (the needle
+# tracked on most frames) and `run` with camera.source "mcap" at recorded and full speed
+# (/api/status: the needle tracked, every pair delivered). Real time, so alone.
+add_test(NAME mcap_replay_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_replay_test.mjs
+    --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR}
+    --out ${CMAKE_BINARY_DIR}/artifacts/mcap_replay)
+set_tests_properties(mcap_replay_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)

@@ -102,6 +102,44 @@ def images(width: int, height: int) -> Mutator:
     return mutate
 
 
+def mcap(messages: dict) -> bytes:
+    """An MCAP file (https://mcap.dev/spec) of JSON channels, {topic: [payload, ...]}: the
+    messages outside chunks, no summary; each topic's n-th message logged at n * 0.2 s."""
+    import struct
+
+    def record(op: int, content: bytes) -> bytes:
+        return struct.pack("<BQ", op, len(content)) + content
+
+    def string(s: str) -> bytes:
+        return struct.pack("<I", len(s.encode())) + s.encode()
+    magic = b"\x89MCAP0\r\n"
+    out = magic + record(0x01, string("") + string("run_config_test.py"))
+    out += record(0x03, struct.pack("<H", 1) + string("foxglove.CompressedImage")
+                  + string("jsonschema") + string("{}"))
+    for channel_id, (topic, payloads) in enumerate(messages.items()):
+        out += record(0x04, struct.pack("<HH", channel_id, 1) + string(topic) + string("json")
+                      + struct.pack("<I", 0))
+        for k, payload in enumerate(payloads):
+            t = 1_700_000_000_000_000_000 + k * 200_000_000
+            out += record(0x05, struct.pack("<HIQQ", channel_id, k, t, t) + payload.encode())
+    out += record(0x0F, struct.pack("<I", 0))
+    return out + record(0x02, struct.pack("<QQI", 0, 0, 0)) + magic
+
+
+def recording(width: int, height: int, topics=("/camera/left/image", "/camera/right/image")
+              ) -> Mutator:
+    """rec.mcap of three frames of CompressedImage PNGs on `topics`, and the camera set to it."""
+    import base64
+
+    def mutate(root: pathlib.Path) -> None:
+        image = json.dumps({"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "E", "format": "png",
+                            "data": base64.b64encode(png(width, height, 60)).decode()})
+        (root / "rec.mcap").write_bytes(mcap({t: [image] * 3 for t in topics}))
+        set_json(SYSTEM, ["camera"], {"source": "mcap", "file": "rec.mcap",
+                                      "with_sim_robot": True})(root)
+    return mutate
+
+
 _HELD_SOCKETS = []
 
 
@@ -230,6 +268,22 @@ CASES = [
          SYSTEM, None, code="camera", message_has=("left stream", "/dev/needlepick-no-video0")),
     Case("camera: images not the calibrated size", images(320, 240), SYSTEM, None, also_run=True,
          code="camera", message_has=("left image", "320x240", "expected 640x480")),
+    Case("camera section: mcap without its recording",
+         set_json(SYSTEM, ["camera"], {"source": "mcap"}), SYSTEM, "/camera/file"),
+    Case("camera section: mcap recording missing",
+         set_json(SYSTEM, ["camera"], {"source": "mcap", "file": "rec/none.mcap"}), SYSTEM,
+         "/camera/file"),
+    Case("camera: mcap file that is not MCAP",
+         lambda root: (written("rec.mcap", "not a recording")(root),
+                       set_json(SYSTEM, ["camera"], {"source": "mcap", "file": "rec.mcap"})(root)),
+         SYSTEM, None, code="camera", message_has=("rec.mcap", "not an MCAP file")),
+    Case("camera: mcap recording without the right eye",
+         recording(640, 480, topics=("/camera/left/image", "/robot/joints")), SYSTEM, None,
+         also_run=True, code="camera",
+         message_has=("rec.mcap", "has no channel /camera/right/image", "/robot/joints")),
+    Case("camera: mcap images not the calibrated size", recording(320, 240), SYSTEM, None,
+         also_run=True, code="camera",
+         message_has=("320x240 images on /camera/left/image", "expected 640x480")),
     # A backend that cannot configure stops `run` (never threads on a robot that is not there).
     Case("robot: dvrk port taken", dvrk_port_taken, SYSTEM, None, code="robot",
          message_has=("robot configure",), run_only=True),

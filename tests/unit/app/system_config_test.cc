@@ -86,6 +86,42 @@ TEST_CASE("system config: the camera section", "[app][config]") {
     CHECK(c.frame_rate_hz == 25.0);
     CHECK(c.with_sim_robot);
   }
+  SECTION("mcap: a recording relative to the system file, played at its own speed") {
+    nlohmann::json doc = shipped();
+    // The loader checks only that the file exists; any file of config/ serves.
+    doc["camera"] = {{"source", "mcap"}, {"file", "system.sim.json"}};
+    const CameraConfig c = parse_system_config(doc, kPath).camera;
+    CHECK(c.file == kPath.parent_path() / "system.sim.json");
+    CHECK(c.speed == "recorded");
+    doc["camera"] = {{"source", "mcap"},
+                     {"file", default_system_config_path().string()},
+                     {"speed", "full"},
+                     {"max_skew_s", 0.05}};
+    const CameraConfig full = parse_system_config(doc, kPath).camera;
+    CHECK(full.file == default_system_config_path());
+    CHECK(full.speed == "full");
+    CHECK(full.max_skew_s == 0.05);
+  }
+  SECTION("mcap: bad values name the field") {
+    const auto field = [](const nlohmann::json& camera) {
+      nlohmann::json doc = shipped();
+      doc["camera"] = camera;
+      return field_of_error(doc);
+    };
+    CHECK(field({{"source", "mcap"}}) == "/camera/file");
+    CHECK(field({{"source", "mcap"}, {"file", ""}}) == "/camera/file");
+    CHECK(field({{"source", "mcap"}, {"file", "no_such_recording.mcap"}}) == "/camera/file");
+    CHECK(field({{"source", "mcap"}, {"file", "robot"}}) == "/camera/file");  // a directory
+    CHECK(field({{"source", "mcap"}, {"file", "system.sim.json"}, {"speed", "fast"}}) ==
+          "/camera/speed");
+    CHECK(field({{"source", "mcap"}, {"file", "system.sim.json"}, {"left", "l.avi"}}) ==
+          "/camera/left");
+    CHECK(field({{"source", "mcap"}, {"file", "system.sim.json"}, {"frame_rate_hz", 5}}) ==
+          "/camera/frame_rate_hz");
+    CHECK(field({{"source", "video"}, {"left", "l"}, {"right", "r"}, {"file", "x.mcap"}}) ==
+          "/camera/file");
+    CHECK(field({{"speed", "full"}}) == "/camera/speed");
+  }
   SECTION("bad values name the field") {
     const auto field = [](const nlohmann::json& camera) {
       nlohmann::json doc = shipped();

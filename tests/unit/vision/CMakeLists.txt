@@ -7,6 +7,7 @@ needlepick_add_test(NAME vision_test
     perception_test.cc
     needle_estimator_test.cc
     stereo_source_test.cc
+    mcap_stereo_source_test.cc
     vision_config_test.cc
     frame_check_test.cc
     image_pose_fit_test.cc
