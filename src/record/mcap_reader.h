@@ -124,7 +124,9 @@ class McapReader {
   /// Messages the file holds on `channel_id`: the Statistics' count, else counted.
   Result<std::uint64_t> message_count(std::uint16_t channel_id);
   /// Log times of every message on `channel_id`, sorted: from the Message Index records when the
-  /// file has them (no chunk decompressed), else read from the chunks. Unit: ns.
+  /// file has them (no chunk decompressed), else read from the chunks. Unit: ns. For a file
+  /// whose summary has no Chunk Indexes (messages outside chunks) this and message_count()
+  /// read the messages, which rewinds the message cursor: call them before next().
   Result<std::vector<std::uint64_t>> log_times(std::uint16_t channel_id);
 
   /// Starts reading messages again from the beginning, only those of `channel_ids` (every
