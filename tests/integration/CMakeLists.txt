@@ -87,3 +87,24 @@ add_test(NAME video_run_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/video_run_test.py
     --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
 set_tests_properties(video_run_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
+
+# Our MCAP reader on files of Foxglove's writer (npm @mcap/core): chunked, zstd and lz4 chunks
+# (compressed by the zstd and lz4 tools), unchunked, without summary, cut short, damaged — read
+# back exactly through the mcap_read_dump driver.
+add_executable(mcap_read_dump mcap_read_dump.cc)
+target_link_libraries(mcap_read_dump PRIVATE needlepick_record nlohmann_json::nlohmann_json)
+set_target_properties(mcap_read_dump PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+needlepick_target(mcap_read_dump)
+add_test(NAME mcap_interop_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_interop_test.mjs
+    --reader $<TARGET_FILE:mcap_read_dump> --out ${CMAKE_BINARY_DIR}/artifacts/mcap_interop)
+set_tests_properties(mcap_interop_test PROPERTIES TIMEOUT 120 LABELS integration)
+
+# A recorded run replayed through perception: `run --record`, then `track --mcap` (the needle
+# tracked on most frames) and `run` with camera.source "mcap" at recorded and full speed
+# (/api/status: the needle tracked, every pair delivered). Real time, so alone.
+add_test(NAME mcap_replay_test
+  COMMAND ${NEEDLEPICK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/mcap_replay_test.mjs
+    --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR}
+    --out ${CMAKE_BINARY_DIR}/artifacts/mcap_replay)
+set_tests_properties(mcap_replay_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
