@@ -1,4 +1,4 @@
-# The simulated dVRK (DESIGN A6). Depends on core, kinematics and the RobotIo interface only.
+# The simulated dVRK. Depends on core, kinematics and the RobotIo interface only.
 add_library(needlepick_firmware_sim)
 target_include_directories(needlepick_firmware_sim PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(needlepick_firmware_sim PUBLIC needlepick_robot_io_api needlepick_kinematics)

@@ -1,4 +1,4 @@
-// How the assistant moves the needle it holds (DESIGN A6): scripted motion of the needle pose
+// How the assistant moves the needle it holds: scripted motion of the needle pose
 // X_WN, deterministic from a seed. The assistant's grasper follows the needle rigidly (see
 // Scene), so the script is written in terms of the needle.
 //

@@ -1,4 +1,4 @@
-// Contact model of the PSM instrument's jaws and the needle (DESIGN A5): when the jaws close with
+// Contact model of the PSM instrument's jaws and the needle: when the jaws close with
 // the needle wire between them the needle becomes rigidly attached to the jaws; otherwise the
 // closure is a miss with the distance by which the wire was missed. Opening the jaws releases it.
 //

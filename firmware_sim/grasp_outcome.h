@@ -1,4 +1,4 @@
-// Judging a grasp against its plan, for the evaluation (DESIGN A5 and the paper's categories):
+// Judging a grasp against its plan, for the evaluation (the paper's categories):
 // suture-ready (held where and how it was planned), grasped (held, but not as planned),
 // missed near (< 4 mm) or missed far.
 #pragma once

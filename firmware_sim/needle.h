@@ -1,5 +1,5 @@
 // The suturing needle of the simulated scene: a circular arc of round wire with three green marker
-// bands (DESIGN A1, A6). Pure geometry in the needle frame N; callers place it with a pose X_AN.
+// bands. Pure geometry in the needle frame N; callers place it with a pose X_AN.
 //
 // Needle frame N (used by the renderer, the grasp model and the evaluation):
 //   * origin at the centre of the circle, z_N the normal of the needle plane;

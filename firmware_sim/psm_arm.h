@@ -1,4 +1,4 @@
-// The simulated dVRK PSM below the CRTK interface (DESIGN A4, A6): per-axis dynamics driven by
+// The simulated dVRK PSM below the CRTK interface: per-axis dynamics driven by
 // the dVRK PID at 1500 Hz, encoders, joint limits, the tracking-error fault, the 30 ms watchdog,
 // the power/homing state machine, move_jp trajectories and optional kinematic error. It is a
 // plain step object: time moves only through step_to(now), so a real or a simulated clock can

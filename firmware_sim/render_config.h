@@ -1,4 +1,4 @@
-// Configuration of the simulated stereo endoscope (DESIGN A6): lighting, sensor and appearance of
+// Configuration of the simulated stereo endoscope: lighting, sensor and appearance of
 // the renderer, and the synthetic StereoSource around it (frame rate, resolution, which camera
 // model is the truth, fault injection). Loaded from config/sim/renderer.json
 // ("$schema": "../schemas/renderer.schema.json", "version": 1).

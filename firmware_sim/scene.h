@@ -1,10 +1,10 @@
-// The simulated scene (DESIGN A6): workspace boards, endoscope, the needle held and moved by the
+// The simulated scene: workspace boards, endoscope, the needle held and moved by the
 // assistant's grasper, the PSM instrument and the grasp/contact model between its jaws and the
 // needle. A step object: whoever drives the simulation sets the instrument's TRUE pose (the arm
 // model's, kinematic errors included) and steps the scene with the time; queries return ground
 // truth for the renderer and the evaluation. No rendering, threads or files in here.
 //
-// Frames (DESIGN A3): W workspace (see workspace.h), R robot base = RCM, E left camera, F right
+// Frames: W workspace (see workspace.h), R robot base = RCM, E left camera, F right
 // camera, N needle (see needle.h), T instrument jaw tip (see grasp_model.h), G assistant's
 // grasper jaw tip (see AssistantGrasperConfig).
 #pragma once

@@ -1,4 +1,4 @@
-// Configuration of the simulated scene (DESIGN A6): workspace boards, where the robot and the
+// Configuration of the simulated scene: workspace boards, where the robot and the
 // endoscope are, the needle, the assistant's grasper and its motion, the instrument's jaws and
 // the thresholds that judge a grasp. Loaded from config/sim/scene.json
 // ("$schema": "../schemas/scene.schema.json", "version": 1) or from a "scene" section embedded

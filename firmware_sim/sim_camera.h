@@ -1,4 +1,4 @@
-// The simulated endoscope as the `sim` camera source of `needlepick run` (issue 14): a
+// The simulated endoscope as the `sim` camera source of `needlepick run`: a
 // StereoSource that owns the simulated scene and renders it. Each `next(now)` advances the scene
 // to `now` (its clock starts at the camera's first frame) and renders one frame through
 // SyntheticStereoSource, so the renderer's camera-fault injection (dropped, frozen, lagging

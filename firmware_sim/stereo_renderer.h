@@ -1,4 +1,4 @@
-// The simulated stereo endoscope's renderer (DESIGN A6): OpenCV drawing of projected geometry,
+// The simulated stereo endoscope's renderer: OpenCV drawing of projected geometry,
 // no GPU. The static workspace (three checkerboards) is ray-cast once per eye, supersampled
 // through the exact distorted camera model, and cached; every frame copies it and draws only
 // the dynamic solids — the needle as a shaded metallic tube with three green marker bands, the
@@ -9,9 +9,9 @@
 // highlights, inverse-square falloff. Each frame also yields its exact ground truth.
 //
 // Calibration mode renders a chessboard at a given pose on a plain background, with the true
-// corner pixels, for `needlepick calibrate simulate` (issue 5).
+// corner pixels, for `needlepick calibrate simulate`.
 //
-// Frames (DESIGN A3): E left camera, F right camera (pose from the StereoRig), N needle,
+// Frames: E left camera, F right camera (pose from the StereoRig), N needle,
 // T instrument jaw tip, G assistant's grasper tip, W workspace, B a calibration board.
 #pragma once
 

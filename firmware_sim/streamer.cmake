@@ -1,4 +1,4 @@
-# Streamer emulation and the firmware_sim executable (DESIGN B4).
+# Streamer emulation and the firmware_sim executable.
 
 add_library(needlepick_firmware_streamer udp_streamer.cc)
 target_include_directories(needlepick_firmware_streamer PUBLIC ${CMAKE_SOURCE_DIR})

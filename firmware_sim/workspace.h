@@ -1,5 +1,5 @@
 // The workspace W of the simulated scene: up to three perpendicular checkerboard planes meeting
-// at W's origin, as in the paper's set-up (DESIGN A1). The renderer draws the boards, calibration
+// at W's origin, as in the paper's set-up. The renderer draws the boards, calibration
 // touches their corners and the safety judge keeps the instrument out of their planes.
 //
 // Frame W: origin at the corner where the boards meet; the floor board lies in z_W = 0 and the

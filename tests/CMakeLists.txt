@@ -21,12 +21,15 @@ function(needlepick_add_test)
   needlepick_target(${T_NAME})
   target_compile_options(${T_NAME} PRIVATE ${NEEDLEPICK_TEST_SANITIZE_OPTIONS})
   set_target_properties(${T_NAME} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  # --warn NoTests: a test spec that matches no test case fails instead of passing empty.
+  # A test case that ran without checking anything fails (--warn NoAssertions), and so does a
+  # spec that matches no test case (Catch2 v2 takes one --warn: that one through its message).
   if(T_SERIAL)
-    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoTests
-      PROPERTIES LABELS "${T_LABELS}" RUN_SERIAL TRUE)
+    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoAssertions
+      PROPERTIES LABELS "${T_LABELS}" RUN_SERIAL TRUE
+      FAIL_REGULAR_EXPRESSION "No test cases matched")
   else()
-    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoTests PROPERTIES LABELS "${T_LABELS}")
+    catch_discover_tests(${T_NAME} EXTRA_ARGS --warn NoAssertions
+      PROPERTIES LABELS "${T_LABELS}" FAIL_REGULAR_EXPRESSION "No test cases matched")
   endif()
   if("threaded" IN_LIST T_LABELS)
     add_dependencies(needlepick_threaded_tests ${T_NAME})
@@ -47,7 +50,7 @@ add_subdirectory(unit)
 add_subdirectory(integration)
 add_subdirectory(fuzz)
 
-# The status page in Debian's chromium driven by npm playwright-core (issue 7): opens the page
+# The status page in Debian's chromium driven by npm playwright-core: opens the page
 # of a real `needlepick run`, clicks Start grasp, waits for DONE, saves screenshots under
 # build/artifacts/browser. Label "browser"; run alone (it is a real-time grasp).
 find_program(NEEDLEPICK_NODE node REQUIRED)

@@ -1,4 +1,4 @@
-// needlepick status page: talks JSON-RPC 2.0 over /ws (see DESIGN.md B3), shows the task, the
+// needlepick status page: talks JSON-RPC 2.0 over /ws, shows the task, the
 // cameras, a 3D view of frame R, live plots, pipeline timing and the event log.
 //
 // Every payload field is optional: the server may omit any of them, so every read goes through

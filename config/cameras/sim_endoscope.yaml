@@ -3,13 +3,13 @@
 # needlepick stereo calibration. E = left camera, F = right camera; R, T as cv::stereoCalibrate:
 # p_F = R*p_E + T (metres). K in pixels, D in OpenCV order (k1 k2 p1 p2 k3).
 #
-# Nominal simulated endoscope (DESIGN A6): 640x480 per eye; fx = 500 px gives a horizontal field of
+# Nominal simulated endoscope: 640x480 per eye; fx = 500 px gives a horizontal field of
 # view of 2*atan(320/500) = 65.2 deg, within the 60-70 deg of stereo laparoscopes and putting a
 # 26 mm needle at the ~80 mm working distance across ~160 px. Baseline 5.5 mm, with small
 # differences between the eyes (focal length, principal point, distortion, 0.37 deg relative
 # rotation) as a real rig has, so that nothing downstream silently assumes an ideal rectified pair.
 # The pipeline's simulated default config is meant to use the output of `calibrate simulate`
-# (issue 5) instead; this file is the renderer-independent nominal model and the test fixture.
+# instead; this file is the renderer-independent nominal model and the test fixture.
 image_size: [ 640, 480 ]
 K1: !!opencv-matrix
    rows: 3

@@ -24,5 +24,5 @@ add_executable(needlepick main.cc)
 target_link_libraries(needlepick PRIVATE needlepick_app_lib)
 needlepick_target(needlepick)
 
-# calibrate simulate (issue 5): the calibration procedure against firmware_sim.
+# calibrate simulate: the calibration procedure against firmware_sim.
 target_sources(needlepick_app_lib PRIVATE calibrate_simulate.cc)

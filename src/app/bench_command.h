@@ -1,4 +1,4 @@
-// `needlepick bench …`: benchmarks that report figures as one JSON object (issue 4's Evidence:
+// `needlepick bench …`: benchmarks that report figures as one JSON object (docs/tracking.md:
 // `bench tracking`, our marker tracker against OpenCV's CSRT and KCF on the same frames).
 #pragma once
 

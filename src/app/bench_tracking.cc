@@ -670,7 +670,8 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
   const OpenCvThreads threads(options.threads);
 
   // Configuration: the simulated scene, the TRUE camera (shared by renderer and trackers: the
-  // calibration error budget is issue 5's subject, not this benchmark's), perception settings.
+  // calibration error budget is the calibration's subject (docs/calibration.md), not this
+  // benchmark's), perception settings.
   firmware_sim::SceneConfig scene_config = firmware_sim::load_scene_config(
       or_default(options.scene_config, firmware_sim::default_scene_config_path()));
   if (options.start_in_motion) scene_config.assistant.waypoints.initial_hold_s = 0.0;

@@ -1,11 +1,11 @@
-// The tracking benchmark of issue 4 (`needlepick bench tracking`): renders a seeded sequence of
+// The tracking benchmark (`needlepick bench tracking`): renders a seeded sequence of
 // the assistant moving the needle, with scripted episodes in which the PSM instrument sweeps
 // between the endoscope and the needle, and runs our Perception and OpenCV's CSRT and KCF
 // trackers side by side on the same frames. Every frame is rendered once and handed to each
 // method in turn; only each method's own work (tracking, triangulation, pose estimation) is
 // timed. Errors are measured against the renderer's ground truth, in 3D.
 //
-// A benchmark reports figures, not verdicts (STYLE.md): the goals of issue 4 are compared in
+// A benchmark reports figures, not verdicts (STYLE.md): the tracker's goals are compared in
 // docs/tracking.md, not here.
 #pragma once
 
@@ -36,7 +36,7 @@ struct BenchTrackingOptions {
   /// 0 picks the per-tracker default (CSRT 8, KCF 48; see docs/tracking.md). Unit: px.
   /// 0 or in [4, 200]. Default 0.
   double peer_box_px = 0.0;
-  /// OpenCV worker threads (cv::setNumThreads) during the run, restored afterwards. Issue 4's
+  /// OpenCV worker threads (cv::setNumThreads) during the run, restored afterwards. The
   /// speed goals are for one core. In [1, 64]. Default 1.
   int threads = 1;
   /// Script tool-occlusion episodes (the instrument parked away otherwise). Default true.
@@ -66,7 +66,7 @@ struct BenchTrackingOptions {
 void validate(const BenchTrackingOptions& options);
 
 /// Runs the benchmark and returns the report: {"frames", "resolution", "ours", "peers", …}
-/// (the shape of issue 4's Evidence section plus extras; see docs/tracking.md). Throws
+/// (the fields docs/tracking.md describes). Throws
 /// std::invalid_argument for bad options and ConfigError for unreadable configuration files.
 nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options);
 

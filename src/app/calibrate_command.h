@@ -1,4 +1,4 @@
-// `needlepick calibrate …` (DESIGN B2): registration of the robot to the workspace.
+// `needlepick calibrate …`: registration of the robot to the workspace.
 #pragma once
 
 #include <vector>

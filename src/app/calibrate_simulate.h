@@ -1,5 +1,5 @@
-// `needlepick calibrate simulate` (issue 5): the whole pre-operative calibration of the paper
-// (DESIGN A1) run against firmware_sim, where the truth is known: stereo calibration on rendered
+// `needlepick calibrate simulate`: the whole pre-operative calibration of the paper
+// run against firmware_sim, where the truth is known: stereo calibration on rendered
 // 3 mm chessboard views, X_EW from a rendered 10 mm workspace board, X_RW from the simulated arm
 // touching board corners (kinematic error and tip-placement noise included), and the paper's
 // plane-scan check. Lives in app/ because it needs firmware_sim; calibration/ does not.

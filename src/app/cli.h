@@ -1,5 +1,5 @@
 // Command-line plumbing shared by every subcommand: strict argument parsing, the one-JSON-object
-// output contract (DESIGN B2) and error objects with stable codes.
+// output contract and error objects with stable codes.
 #pragma once
 
 #include <functional>

@@ -1,4 +1,4 @@
-// `needlepick evaluate` (DESIGN B2, issue 6): the paper's protocol in lock-step simulation.
+// `needlepick evaluate`: the paper's protocol in lock-step simulation.
 #pragma once
 
 #include <vector>

@@ -1,4 +1,4 @@
-// `needlepick kinematics fk|ik` (DESIGN B2).
+// `needlepick kinematics fk|ik`.
 #pragma once
 
 #include <vector>

@@ -1,4 +1,4 @@
-// needlepick: one binary, one JSON object on stdout per subcommand (DESIGN B2).
+// needlepick: one binary, one JSON object on stdout per subcommand.
 #include <string>
 #include <vector>
 

@@ -1,4 +1,4 @@
-// `needlepick run`: the real-time pipeline and the HTTP/WebSocket server (DESIGN B1–B3).
+// `needlepick run`: the real-time pipeline and the HTTP/WebSocket server.
 #pragma once
 
 #include <filesystem>

@@ -1,4 +1,4 @@
-// `needlepick track` (issue 14, DESIGN B5): perception alone, offline, on recorded images — for
+// `needlepick track`: perception alone, offline, on recorded images — for
 // a user who wants to check the tracker on their own endoscope before the robot moves.
 #pragma once
 

@@ -1,5 +1,5 @@
-// Pose of the workspace board W in the left camera E (the paper's extrinsic calibration, DESIGN
-// A1: a 10 mm chessboard defines W), from one left image with cv::solvePnP, with the accuracy
+// Pose of the workspace board W in the left camera E (the paper's extrinsic calibration:
+// a 10 mm chessboard defines W), from one left image with cv::solvePnP, with the accuracy
 // figures the paper reports: reprojection error in the left image and, given the right image too,
 // the distance between stereo-triangulated corners and the corners mapped through X_EW (the
 // paper's 0.88 mm over 20 points).

@@ -1,4 +1,4 @@
-# control library (issue 6, DESIGN A5): the task state machine, PBVS, stationarity, grasp
+# control library: the task state machine, PBVS, stationarity, grasp
 # planning, trajectories and the 1 kHz joint control stage. Step objects only: no threads.
 add_library(needlepick_control
   task_config.cc

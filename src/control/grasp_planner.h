@@ -1,4 +1,4 @@
-// The grasp planner (DESIGN A5, issue 6): from the 6D needle pose, the jaw pose that holds the
+// The grasp planner: from the 6D needle pose, the jaw pose that holds the
 // needle ready for the first stitch, and the joints that reach it.
 //
 // The choice (surgical practice: "load the needle at 90° to the needle holder, about two thirds

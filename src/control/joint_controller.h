@@ -1,4 +1,4 @@
-// The 1 kHz joint-control stage (DESIGN A2): takes the task's latest joint target (stamped,
+// The 1 kHz joint-control stage: takes the task's latest joint target (stamped,
 // with the time by which to reach it), interpolates towards it, bounds every step by the joint
 // velocity limits, keeps setpoints within the joint limits, holds on a stale, non-finite or
 // missing target, and writes servo_jp / jaw/servo_jp through RobotIo every tick (which also

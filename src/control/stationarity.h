@@ -1,4 +1,4 @@
-// Stationarity of the needle (DESIGN A5): still when the observed point (the middle marker)
+// Stationarity of the needle: still when the observed point (the middle marker)
 // stayed within `max_motion_m` of its mean over the last `window_s`. Fixed-capacity ring buffer:
 // no allocation after construction.
 #pragma once

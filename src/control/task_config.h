@@ -36,7 +36,7 @@ struct FollowConfig {
 
 struct StationarityConfig {
   /// The needle is still when its middle marker stayed within `max_motion_m` of its mean over
-  /// the last `window_s`. Defaults 0.5 s and 0.001 m (DESIGN A5).
+  /// the last `window_s`. Defaults 0.5 s and 0.001 m.
   double window_s = 0.5;
   double max_motion_m = 0.001;
   /// During the approach the needle "moved again" when it is this far from where the grasp
@@ -45,7 +45,7 @@ struct StationarityConfig {
 };
 
 struct GraspConfig {
-  /// Grasp point, as the fraction of the arc length from the tip. Default 2/3 (DESIGN A5).
+  /// Grasp point, as the fraction of the arc length from the tip. Default 2/3.
   double arc_fraction_from_tip = 2.0 / 3.0;
   /// How far inside the closed jaws (from their tip, along −z_T) the wire sits. Unit: m.
   /// Default 0.003.

@@ -1,4 +1,4 @@
-// The pick-up task (DESIGN A5, issue 6): IDLE → FOLLOWING → APPROACHING → GRASPING → RETURNING →
+// The pick-up task: IDLE → FOLLOWING → APPROACHING → GRASPING → RETURNING →
 // DONE, plus ABORTED and FAULT. A step object run at camera rate: each step takes the newest
 // perception output, the robot state and (optionally) the observed tool band, and produces the
 // joint target for the 1 kHz joint-control stage — or none, which makes that stage hold.

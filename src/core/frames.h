@@ -1,4 +1,4 @@
-// Poses and frames. needlepick names a pose by its monogram (DESIGN A3): `X_AB` is the pose of
+// Poses and frames. needlepick names a pose by its monogram: `X_AB` is the pose of
 // frame B expressed in frame A, so that `p_A = X_AB * p_B`. Frames used across the project:
 //   W workspace (checkerboard)   R PSM base = remote centre of motion (dVRK PSM1_base)
 //   E left camera                F right camera

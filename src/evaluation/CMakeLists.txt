@@ -1,4 +1,4 @@
-# evaluation library (issue 6): the lock-step runner of the paper's protocol on the simulated
+# evaluation library: the lock-step runner of the paper's protocol on the simulated
 # dVRK, and the report (Markdown, JSON, SVG plots).
 add_library(needlepick_evaluation
   fault_injection.cc

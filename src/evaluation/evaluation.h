@@ -1,4 +1,4 @@
-// `needlepick evaluate` (DESIGN B2, issue 6): N trials of the paper's protocol in lock-step
+// `needlepick evaluate`: N trials of the paper's protocol in lock-step
 // simulation, with the tool loop on and (optionally) off, aggregated into the results object
 // (see docs/evaluation.md) that report.h turns into the report.
 #pragma once
@@ -39,7 +39,7 @@ std::string recording_file_name(std::string_view mode, int trial);
 /// Seed of trial i for the evaluation seed (SplitMix64 of seed·N + i: independent streams).
 std::uint64_t trial_seed(std::uint64_t seed, int trial);
 
-/// Aggregate of one mode's trials (the top-level keys of DESIGN B2).
+/// Aggregate of one mode's trials (the top-level keys of the results object, docs/evaluation.md).
 nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop);
 nlohmann::json trial_json(const TrialResult& r);
 /// Summary of one fault kind's trials: {"trials","grasped","suture_ready","held_safely",

@@ -1,4 +1,4 @@
-// Fault injection for the evaluation (issue 8, `needlepick evaluate --faults LIST`): what can go
+// Fault injection for the evaluation (`needlepick evaluate --faults LIST`): what can go
 // wrong between the endoscope and perception, at the arm and in the scene, injected into a
 // lock-step trial from the trial's seed (so a faulty trial is as reproducible as a clean one).
 //

@@ -1,4 +1,4 @@
-// One trial of the paper's protocol on a simulated clock (issue 6): the simulated dVRK, the
+// One trial of the paper's protocol on a simulated clock: the simulated dVRK, the
 // scene (the assistant moves the needle to a random pose and holds it), the rendered stereo
 // endoscope, perception, the tool-band observer, the task and the 1 kHz joint stage, all
 // stepped in lock-step — deterministic from the seed and much faster than real time. No

@@ -1,4 +1,4 @@
-// The evaluation report (issue 6, DESIGN B2 `evaluate --out DIR`): from the results object that
+// The evaluation report (`evaluate --out DIR`): from the results object that
 // `needlepick evaluate` prints (see docs/evaluation.md for its fields), writes
 //   report.json          the results object itself, pretty-printed;
 //   report.md            a summary table (ours with the tool loop on, off, and the paper's

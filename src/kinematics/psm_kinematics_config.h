@@ -1,4 +1,4 @@
-// Parameters of the PSM kinematic chain, read from config/robot/psm_*.json (DESIGN A4).
+// Parameters of the PSM kinematic chain, read from config/robot/psm_*.json.
 #pragma once
 
 #include <array>

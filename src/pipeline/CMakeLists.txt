@@ -1,4 +1,4 @@
-# pipeline library (issue 7): the only module that owns threads — the real-time runner (capture,
+# pipeline library: the only module that owns threads — the real-time runner (capture,
 # tracking, estimation, task and 1 kHz control threads) and the evaluation's parallel_for.
 add_library(needlepick_pipeline
   mcap_recorder.cc

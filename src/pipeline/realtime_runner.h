@@ -1,4 +1,4 @@
-// The real-time pipeline (issue 7, DESIGN A2): one thread per stage, lock-free hand-offs.
+// The real-time pipeline: one thread per stage, lock-free hand-offs.
 //
 //   capture (camera rate) ──SpscQueue<frame>──▶ tracking ──SpscQueue──▶ estimation
 //   (frame check, re-pairing on the tracking thread)                    │ SpscQueue

@@ -1,4 +1,4 @@
-// Per-thread timing statistics (issue 7): period mean/std/max, compute time, overruns — updated
+// Per-thread timing statistics: period mean/std/max, compute time, overruns — updated
 // by the thread itself without allocating, published as a plain struct.
 #pragma once
 

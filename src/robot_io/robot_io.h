@@ -1,4 +1,4 @@
-// The robot IO seam (DESIGN A2, issue 3): one interface in CRTK vocabulary (as dVRK 2.x), with
+// The robot IO seam: one interface in CRTK vocabulary (as dVRK 2.x), with
 // backends chosen by config — `sim` (the simulated dVRK in process) and `dvrk` (a client of
 // sawSocketStreamer over UDP). Modelled on ros2_control's hardware interface: a lifecycle
 // (configure / activate / deactivate) and a cyclic read(now) / write(now) that return a status and

@@ -1,4 +1,4 @@
-// JSON-RPC 2.0 request decoding and responses (DESIGN B3). Pure functions: no sockets, no state,
+// JSON-RPC 2.0 request decoding and responses. Pure functions: no sockets, no state,
 // so they are unit-tested and fuzzed directly.
 #pragma once
 
@@ -13,7 +13,7 @@
 
 namespace needlepick::server {
 
-/// Error codes of DESIGN B3 (−32004 is ours: rate limited).
+/// The API's error codes (docs/api.md; −32004 is ours: rate limited).
 enum RpcCode : int {
   kParseError = -32700,
   kInvalidRequest = -32600,

@@ -1,4 +1,4 @@
-// The HTTP + WebSocket server on one port (DESIGN B3, issue 7), on Boost.Beast, single-threaded:
+// The HTTP + WebSocket server on one port, on Boost.Beast, single-threaded:
 // whoever calls run() is the io thread (needlepick run's main thread). It reads the pipeline only
 // through the controller's port (pipeline::ControllerPort: latest values and queues), so it can
 // never block the pipeline.

@@ -1,5 +1,6 @@
 // JSON views of the pipeline's snapshots: the `status` result and the telemetry topics of
-// DESIGN B3 (robot, needle, task, timing, camera, scene). Pure functions of their inputs.
+// the API's telemetry topics (robot, needle, task, timing, camera, scene; docs/api.md). Pure
+// functions of their inputs.
 #pragma once
 
 #include <nlohmann/json.hpp>

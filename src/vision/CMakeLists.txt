@@ -1,5 +1,5 @@
 # vision library: stereo rig, stereo sources, marker detection and tracking, triangulation,
-# needle pose estimation, and the Perception step that chains them (DESIGN A2).
+# needle pose estimation, and the Perception step that chains them.
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc calib3d videoio imgcodecs video)
 
 add_library(needlepick_vision

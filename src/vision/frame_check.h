@@ -1,4 +1,4 @@
-// Checks on each stereo pair before perception uses it (issue 8): a camera that has frozen
+// Checks on each stereo pair before perception uses it: a camera that has frozen
 // (the driver keeps delivering the same image with fresh stamps) and a pair whose eyes were
 // captured at different times. Either would give the task a needle pose that looks fresh but
 // is not, so perception refuses such a pair and its output ages until the task holds.

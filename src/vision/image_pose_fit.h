@@ -1,4 +1,4 @@
-// Needle pose from the marker bands as the two eyes see them, given a prior (DESIGN A2, issue 4).
+// Needle pose from the marker bands as the two eyes see them, given a prior.
 //
 // When the instrument hides one or two markers, the triangulated points no longer fix the pose:
 // with two, the rotation about their chord is free; with one, every rotation is. The images say

@@ -1,4 +1,4 @@
-// Stereo tracking-by-detection of the three needle markers (DESIGN A2, issue 4).
+// Stereo tracking-by-detection of the three needle markers.
 //
 // Automatic mode: a full-image search initialises; afterwards each marker in each eye is
 // predicted by a constant-velocity Kalman filter (cv::KalmanFilter) and detected only inside its

@@ -1,4 +1,4 @@
-// 6D needle pose X_EN from the triangulated markers (DESIGN A2): a rigid fit of the needle
+// 6D needle pose X_EN from the triangulated markers: a rigid fit of the needle
 // model's marker positions (frame N, see needle_model.h) to the measured ones, an uncertainty
 // from the fit residual, and an alpha-beta (constant-velocity) filter over time that rejects
 // outliers. Two-marker frames update the previous pose with the smallest motion that explains

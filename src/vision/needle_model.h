@@ -1,4 +1,4 @@
-// Geometry of the suturing needle and its three green marker bands (DESIGN A1, A6).
+// Geometry of the suturing needle and its three green marker bands.
 //
 // Needle frame N: origin at the centre of the needle's circle; z is the normal of the needle
 // plane; x points from the centre to the midpoint of the arc (arc fraction 0.5); y = z × x, so
@@ -48,7 +48,7 @@ struct NeedleModelConfig {
   /// Length of each green band along the arc. Unit: m. Default 0.002.
   double marker_band_length_m = 0.002;
   /// Where the task grasps the needle, as a fraction of the arc length from the tip.
-  /// Default 2/3 (DESIGN A5).
+  /// Default 2/3.
   double grasp_arc_fraction = 2.0 / 3.0;
 };
 

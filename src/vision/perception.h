@@ -1,4 +1,4 @@
-// The perception step (DESIGN A2): one StereoFrame in, one PerceptionOutput out, chaining
+// The perception step: one StereoFrame in, one PerceptionOutput out, chaining
 // marker detection and tracking → triangulation → needle pose estimation. A plain object with
 // no threads, files or sockets; the pipeline owns those.
 #pragma once

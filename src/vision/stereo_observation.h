@@ -1,5 +1,5 @@
 // The 2D result of marker tracking for one stereo pair: where each identified marker is in
-// each eye (DESIGN A2, "2D obs").
+// each eye ("2D obs").
 #pragma once
 
 #include <array>

@@ -1,4 +1,4 @@
-// Re-pairs the eyes of a stereo stream by their own source stamps (issue 8, `desync`): when one
+// Re-pairs the eyes of a stereo stream by their own source stamps (`desync`): when one
 // eye runs a few frames behind the other (two capture devices, a lagging grabber), pairing the
 // newest left with the newest right image would triangulate the needle from two instants, which
 // along the baseline reads as a depth error. This step keeps the last few images of each eye and

@@ -1,7 +1,7 @@
 // Calibrated stereo endoscope: a pinhole camera with OpenCV distortion per eye and the pose of
 // the left eye E in the right eye F, as `cv::stereoCalibrate` reports it (p_F = R·p_E + T, so
 // R and T are X_FE). Loaded from the OpenCV FileStorage YAML that `needlepick calibrate stereo`
-// writes (DESIGN B2; fields K1 D1 K2 D2 R T image_size, optionally R1 R2 P1 P2 Q).
+// writes (fields K1 D1 K2 D2 R T image_size, optionally R1 R2 P1 P2 Q).
 #pragma once
 
 #include <filesystem>

@@ -1,4 +1,4 @@
-// Observing the PSM instrument in the images (issue 6, "closing the loop on the tool"): the blue
+// Observing the PSM instrument in the images ("closing the loop on the tool"): the blue
 // band painted on the instrument's wrist link (firmware_sim's renderer draws it; on a real
 // instrument, a band of coloured tape) is found by colour in a window of each eye around where
 // the kinematics and calibration predict it, and its centre is triangulated. The task compares

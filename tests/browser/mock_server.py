@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Stand-in for `needlepick run` that serves the status page and speaks its API (DESIGN.md B3).
+"""Stand-in for `needlepick run` that serves the status page and speaks its API.
 
 Serves web/ at /, web/node_modules/X at /vendor/X, GET /api/status and GET /healthz, and the
 JSON-RPC 2.0 WebSocket at /ws, all on one port. A fake task runs

@@ -14,14 +14,14 @@ needlepick_add_test(NAME run_backends_test
 target_include_directories(run_backends_test PRIVATE ${CMAKE_SOURCE_DIR}/tests/unit/robot_io)
 add_dependencies(run_backends_test firmware_sim needlepick)
 
-# Closed-loop lock-step trials of the pick-up task (issue 6).
+# Closed-loop lock-step trials of the pick-up task.
 needlepick_add_test(NAME closed_loop_task_test
   SOURCES closed_loop_task_test.cc
   LIBS needlepick_evaluation
   LABELS integration)
 add_dependencies(closed_loop_task_test needlepick)
 
-# The network API against a real `needlepick run` (issue 7): codes, token, Origin/Host, hostile
+# The network API against a real `needlepick run`: codes, token, Origin/Host, hostile
 # input, subscriptions, a stalled client, a grasp with 40 clients, Foxglove. Python with Debian's
 # python3-websockets; real time, so alone.
 add_test(NAME api_protocol_test
@@ -54,7 +54,7 @@ add_test(NAME evaluate_record_test
     --binary $<TARGET_FILE:needlepick> --out ${CMAKE_BINARY_DIR}/artifacts/evaluate_record)
 set_tests_properties(evaluate_record_test PROPERTIES TIMEOUT 300 LABELS integration)
 
-# Robot-link and process faults (issue 8): the dvrk backend against the standalone firmware_sim
+# Robot-link and process faults: the dvrk backend against the standalone firmware_sim
 # with 20 % loss, duplication and reordering in both directions and a link outage (grasps
 # succeed or hold), and `needlepick` SIGKILLed mid-grasp (the arm holds still; a restarted
 # controller stays IDLE and does not move it). Real time, so alone.
@@ -66,13 +66,13 @@ set_tests_properties(robot_link_faults_test PROPERTIES TIMEOUT 600 LABELS integr
   RUN_SERIAL TRUE)
 
 # Start-up refuses corrupt, missing or mismatched configuration and calibration files, naming
-# the file and the field (issue 8): every file `run` loads, through `run --check` and `run`.
+# the file and the field: every file `run` loads, through `run --check` and `run`.
 add_test(NAME run_config_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/run_config_test.py
     --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
 set_tests_properties(run_config_test PROPERTIES TIMEOUT 300 LABELS integration)
 
-# `needlepick track` on images the test draws itself (issue 14).
+# `needlepick track` on images the test draws itself.
 needlepick_add_test(NAME track_command_test
   SOURCES track_command_test.cc
   LIBS needlepick_vision nlohmann_json::nlohmann_json

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Integration test of needlepick's network API (DESIGN.md B3) against a real `needlepick run`.
+"""Integration test of needlepick's network API against a real `needlepick run`.
 
     tests/integration/api_protocol_test.py --binary build/bin/needlepick
 
@@ -54,7 +54,7 @@ except ImportError:  # pragma: no cover - environment problem, reported clearly
     sys.stderr.write("api_protocol_test: needs python3-websockets (apt-get install python3-websockets)\n")
     sys.exit(2)
 
-# Contract values (DESIGN B3, src/server/server.h).
+# Contract values (src/server/server.h).
 PARSE_ERROR = -32700
 INVALID_REQUEST = -32600
 METHOD_NOT_FOUND = -32601

@@ -1,4 +1,4 @@
-// Closed-loop lock-step trials (issue 6): the whole chain — rendered stereo images, tracking,
+// Closed-loop lock-step trials: the whole chain — rendered stereo images, tracking,
 // triangulation, the task, the 1 kHz joint stage and the simulated dVRK with its kinematic
 // error, using the calibration from `calibrate simulate` — grasps the needle, suture-ready,
 // without a single unsafe event; the same seed gives the same result; the evaluation's JSON has

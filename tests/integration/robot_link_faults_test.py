@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Robot-link and process faults (issue 8): `needlepick run` with the `dvrk` backend against the
+"""Robot-link and process faults: `needlepick run` with the `dvrk` backend against the
 standalone firmware_sim over loopback UDP, in sawSocketStreamer's topology: firmware_sim's arm and
 system streamers (config/dvrk/streamer-*.json, their ports rewritten to free ones) send to the
 ports that needlepick binds (robot_io.dvrk.arm_listen / system_listen), from ephemeral ports
@@ -61,7 +61,7 @@ CheckFailed = api.CheckFailed
 expect = api.expect
 note = api.note
 
-DEFAULT_LOSS = 0.2  # the issue's 20 %
+DEFAULT_LOSS = 0.2  # 20 % in each direction, the rate the tests are specified for
 # Once settled, a holding arm moves only by encoder noise (config/firmware_sim.json: position
 # noise ≤ 2e-5, resolution ≤ 5e-5): a drift beyond these is motion.
 HOLD_TOLERANCE = [5e-4, 5e-4, 5e-5, 5e-4, 5e-4, 5e-4]  # rad, rad, m, rad, rad, rad

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """`needlepick run` refuses corrupt, missing or mismatched configuration and calibration files
-(issue 8): it exits non-zero before anything moves, with `{"error":{"code":"config",...}}` whose
+: it exits non-zero before anything moves, with `{"error":{"code":"config",...}}` whose
 `file` is the file at fault and `field` the JSON pointer (or the calibration key) at fault, and
 whose message names both.
 
@@ -266,7 +266,7 @@ CASES = [
                  "  data: [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n"),
          "calibration/X_EW.yaml", "X_EW"),
     Case("X_RW: missing file", removed("calibration/X_RW.yaml"), SYSTEM, "/calibration/X_RW"),
-    # The camera section (issue 14): bad fields are config errors; a camera that cannot be
+    # The camera section: bad fields are config errors; a camera that cannot be
     # opened, or whose images are not the calibrated size, is a "camera" error naming the eye.
     Case("camera section: unknown source", set_json(SYSTEM, ["camera"], {"source": "webcam"}),
          SYSTEM, "/camera/source"),

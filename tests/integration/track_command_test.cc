@@ -1,4 +1,4 @@
-// `needlepick track` on images this test draws itself (issue 14), not with the project's
+// `needlepick track` on images this test draws itself, not with the project's
 // renderer: a tissue-like background (reddish, mottled, with darker vessels) under uneven
 // lighting, sensor noise, a needle of another size and marker spacing than the shipped one
 // (given with --needle), drawn as anti-aliased polylines, and JPEG compression. The camera is
@@ -234,10 +234,11 @@ TEST_CASE("track: finds the markers on images another renderer drew", "[app][tra
             << " frames, tracked " << tracked << ", mean 3D marker error " << mean_error_mm
             << " mm, wrong identities " << wrong_identity << ", " << r["pairs_per_s"]
             << " pairs/s, latency median " << r["latency_ms"]["median"] << " ms\n";
-  // Issue 14 asks for all three on >= 95 % of the frames and <= 0.5 mm mean error at 10 cm;
+  // The goal is all three on >= 95 % of the frames and <= 0.5 mm mean error at 10 cm;
   // measured here: 48/60 and 0.55 mm (the depth noise of a 5.5 mm baseline at f = 500 px is
   // 3.6 mm per pixel of disparity, and JPEG's halved chroma blurs the green bands' edges;
-  // docs/tracking.md). These bounds guard what is reached; the issue's goal is not met yet.
+  // docs/tracking.md). These bounds guard what is reached; the goal in docs/tracking.md is not met
+  // yet.
   CHECK(all_three >= 0.75 * kFrames);
   CHECK(mean_error_mm <= 0.7);
   CHECK(wrong_identity == 0);

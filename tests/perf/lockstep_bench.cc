@@ -1,4 +1,4 @@
-// Lock-step benchmark of the `sim` backend (issue 3): 60 s of simulated time at 1 kHz — read,
+// Lock-step benchmark of the `sim` backend: 60 s of simulated time at 1 kHz — read,
 // servo_jp + jaw/servo_jp of a smooth standard trajectory, write — on a simulated clock. Prints
 // one JSON object: wall time, speed-up over real time, and the servo tracking error per axis.
 //

@@ -1,4 +1,4 @@
-// Renderer benchmark (issue 4): stereo pairs per second of the simulated endoscope on one core,
+// Renderer benchmark: stereo pairs per second of the simulated endoscope on one core,
 // at 640x480 and 1920x1080, for the default scene (needle held by the assistant, the PSM
 // instrument 10 mm above the needle, default lighting, blur and noise), with the assistant
 // moving the needle at 25 fps of simulated time. Prints one JSON object; the figures are for

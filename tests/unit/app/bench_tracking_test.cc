@@ -29,7 +29,7 @@ void check_fraction(const nlohmann::json& j, const std::string& path) {
   CHECK(j.get<double>() <= 1.0);
 }
 
-/// The fields of issue 4's contract for one method, present and finite.
+/// The fields the report promises for one method (docs/tracking.md), present and finite.
 void check_method(const nlohmann::json& m, const std::string& name, bool needle_and_latency) {
   check_finite_number(m.at("pairs_per_s"), name + ".pairs_per_s");
   CHECK(m["pairs_per_s"].get<double>() > 0.0);

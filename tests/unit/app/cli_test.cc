@@ -1,4 +1,4 @@
-// Runs build/bin/needlepick as a user would and checks the one-JSON-object contract (DESIGN B2).
+// Runs build/bin/needlepick as a user would and checks the one-JSON-object contract.
 #include <sys/wait.h>
 
 #include <array>

@@ -1,4 +1,4 @@
-// PBVS law, stationarity and trajectories (issue 6). Property tests over random starts.
+// PBVS law, stationarity and trajectories. Property tests over random starts.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <limits>

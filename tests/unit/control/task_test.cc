@@ -1,4 +1,4 @@
-// Joint stage, grasp planner, task state machine and task config (issue 6).
+// Joint stage, grasp planner, task state machine and task config.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>

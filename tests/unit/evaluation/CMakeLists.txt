@@ -1,6 +1,6 @@
 include(report.cmake)
 
-# The evaluation's fault injection (issue 8).
+# The evaluation's fault injection.
 needlepick_add_test(NAME evaluation_fault_injection_test
   SOURCES fault_injection_test.cc
   LIBS needlepick_evaluation LABELS unit)

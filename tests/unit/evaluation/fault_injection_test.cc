@@ -1,4 +1,4 @@
-// The evaluation's fault injection (issue 8): fault lists, reproducible schedules, and what each
+// The evaluation's fault injection: fault lists, reproducible schedules, and what each
 // camera fault does to the frames between the renderer and perception.
 #include <catch2/catch.hpp>
 #include <opencv2/core.hpp>

@@ -52,7 +52,7 @@ TEST_CASE("The shipped firmware_sim file loads with the documented defaults",
     CHECK(a.move_velocity_limit == Approx(d.move_velocity_limit));
     CHECK(a.move_acceleration_limit == Approx(d.move_acceleration_limit));
   }
-  // dVRK gains and tolerances (DESIGN A4).
+  // dVRK gains and tolerances.
   CHECK(cfg.arm.axes[0].p_gain == 120.0);
   CHECK(cfg.arm.axes[1].d_gain == 5.0);
   CHECK(cfg.arm.axes[2].p_gain == 6000.0);

@@ -83,7 +83,7 @@ TEST_CASE("KDL chain FK and Jacobian equal PsmModel's", "[kinematics][kdl][prope
 }
 
 TEST_CASE("KDL chain reproduces the dVRK known value", "[kinematics][kdl]") {
-  // q = 0 with insertion 0.12 m puts K on the shaft at z = -0.1135 m (DESIGN A4).
+  // q = 0 with insertion 0.12 m puts K on the shaft at z = -0.1135 m.
   const KDL::Chain chain = make_kdl_psm_chain(shipped_config());
   KDL::ChainFkSolverPos_recursive fk(chain);
   KDL::Frame F;

@@ -1,4 +1,4 @@
-// Real inputs in the real-time pipeline (issue 14): a camera from files tracks the needle the
+// Real inputs in the real-time pipeline: a camera from files tracks the needle the
 // files show, a frozen camera and eyes out of sync are refused on the tracking thread exactly as
 // the lock-step trial refuses them, and a real camera in front of the simulated robot cannot
 // start a grasp.

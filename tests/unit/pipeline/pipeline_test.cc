@@ -1,4 +1,4 @@
-// The real-time pipeline (issue 7) with the simulated dVRK and camera: a grasp from start to
+// The real-time pipeline with the simulated dVRK and camera: a grasp from start to
 // DONE on the steady clock; commands, replies and events through the queues; the 1 kHz control
 // thread makes no heap allocation in its steady state; stop holds and joins. Runs under TSan.
 #include <catch2/catch.hpp>

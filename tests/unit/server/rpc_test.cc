@@ -1,4 +1,4 @@
-// JSON-RPC decoding (DESIGN B3 error codes), the depth-limited parser, base64 and the status
+// JSON-RPC decoding (the API's error codes), the depth-limited parser, base64 and the status
 // JSON's contract fields.
 #include <catch2/catch.hpp>
 #include <string>

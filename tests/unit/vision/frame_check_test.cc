@@ -1,5 +1,5 @@
 // The checks perception applies to each pair (frozen camera, out-of-sync eyes) and the stereo
-// re-pairing by stamps (issue 8).
+// re-pairing by stamps.
 #include <catch2/catch.hpp>
 #include <opencv2/core.hpp>
 

@@ -56,8 +56,8 @@ double normal_error_rad(const Pose& truth, const Pose& estimate) {
   return std::acos(std::clamp(estimate.linear().col(2).dot(truth.linear().col(2)), -1.0, 1.0));
 }
 
-/// Per-frame bounds; the 3° goal of issue 4 is checked on the mean over a set of poses, because
-/// a single frame's normal rests on one marker's depth over a 6.5 mm lever.
+/// Per-frame bounds; the 3° goal (docs/tracking.md) is checked on the mean over a set of poses,
+/// because a single frame's normal rests on one marker's depth over a 6.5 mm lever.
 void check_pose(const Pose& truth, const NeedleEstimate& est, double tol_m = 0.0005,
                 double tol_rad = 10.0 * kDeg) {
   const double position_error = (est.X_EN.translation() - truth.translation()).norm();
