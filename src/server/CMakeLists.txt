@@ -12,7 +12,12 @@ needlepick_target(needlepick_protocol)
 
 # server library: HTTP + WebSocket (JSON-RPC and Foxglove) on one port, Boost.Beast.
 add_library(needlepick_server
-  server.cc)
+  broadcaster.cc
+  foxglove_session.cc
+  http_session.cc
+  rpc_session.cc
+  server.cc
+  ws_session.cc)
 target_link_libraries(needlepick_server PUBLIC needlepick_protocol needlepick_pipeline
   Boost::headers nlohmann_json::nlohmann_json)
 needlepick_target(needlepick_server)
