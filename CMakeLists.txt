@@ -44,9 +44,17 @@ find_package(Threads REQUIRED)
 # Boost.Asio/Beast are header-only; GLOBAL so every directory sees Boost::headers.
 find_package(Boost 1.81 REQUIRED GLOBAL)
 
-# Where the shipped configuration lives, so that binaries find their defaults when run from any
-# directory of a source checkout.
+# The checkout's configuration, read by the tests as test data. The executables compile in no
+# path: they find config/ and web/ at run time in ../share/needlepick beside themselves, or in
+# $NEEDLEPICK_DATA_DIR (src/app/data_paths.h). The build tree has that layout too:
+# build/share/needlepick/{config,web} link to the checkout's, so build/bin/needlepick (and the
+# tests in build/tests) read the checkout's files, edits included.
 set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
+file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/share/needlepick)
+foreach(part config web)
+  file(CREATE_LINK ${CMAKE_SOURCE_DIR}/${part} ${CMAKE_BINARY_DIR}/share/needlepick/${part}
+    SYMBOLIC)
+endforeach()
 
 if(NEEDLEPICK_FUZZ)
   # The libFuzzer build (docs/fuzzing.md): the core library and the parsers under test,

@@ -2,8 +2,6 @@
 add_library(needlepick_firmware_sim)
 target_include_directories(needlepick_firmware_sim PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(needlepick_firmware_sim PUBLIC needlepick_robot_io_api needlepick_kinematics)
-target_compile_definitions(needlepick_firmware_sim PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_firmware_sim)
 
 include(arm.cmake)       # arm dynamics, PID, state machine, judge

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <stdexcept>
 
 namespace needlepick::firmware_sim {
 namespace {
@@ -111,7 +112,8 @@ std::array<AxisConfig, kArmAxisCount> ArmConfig::default_axes() {
   return axes;
 }
 
-ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& base_dir) {
+ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& base_dir,
+                           const std::filesystem::path& config_dir) {
   ArmConfig cfg;
   if (section.has("kinematics")) {
     const std::filesystem::path p = section.string("kinematics");
@@ -120,6 +122,8 @@ ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& b
       section.fail("kinematics",
                    "kinematics file " + cfg.kinematics_file.string() + " does not exist");
     }
+  } else {
+    cfg.kinematics_file = default_psm_kinematics_path(config_dir);
   }
   cfg.pid_rate_hz = section.integer("pid_rate_hz", cfg.pid_rate_hz, 100, 20000);
   cfg.plant_substeps = section.integer("plant_substeps", cfg.plant_substeps, 1, 64);
@@ -198,12 +202,13 @@ JudgeConfig parse_judge_config(ConfigReader& section) {
 }
 
 FirmwareSimConfig parse_firmware_sim_config(const nlohmann::json& doc, const std::string& file,
-                                            const std::filesystem::path& base_dir) {
+                                            const std::filesystem::path& base_dir,
+                                            const std::filesystem::path& config_dir) {
   ConfigReader root(doc, file);
   root.check_header("firmware_sim.schema.json", 1);
   FirmwareSimConfig cfg;
   ConfigReader arm = root.optional_object("arm");
-  cfg.arm = parse_arm_config(arm, base_dir);
+  cfg.arm = parse_arm_config(arm, base_dir, config_dir);
   ConfigReader judge = root.optional_object("judge");
   cfg.judge = parse_judge_config(judge);
   // The scene model reads its own section; here it is only marked as read (not finish()ed), so
@@ -234,8 +239,10 @@ bool ForbiddenHalfSpace::contains(const Vector3& p_R) const {
 }
 
 PsmKinematicsConfig load_arm_kinematics(const ArmConfig& arm) {
-  return load_psm_kinematics(arm.kinematics_file.empty() ? default_psm_kinematics_path()
-                                                         : arm.kinematics_file);
+  if (arm.kinematics_file.empty()) {
+    throw std::invalid_argument("arm.kinematics_file is empty (parse_arm_config sets it)");
+  }
+  return load_psm_kinematics(arm.kinematics_file);
 }
 
 void check_arm_against_kinematics(const ArmConfig& arm, const PsmKinematicsConfig& kinematics,
@@ -260,9 +267,10 @@ void check_arm_against_kinematics(const ArmConfig& arm, const PsmKinematicsConfi
   check("home_jaw_rad", -1, arm.home_jaw_rad, kinematics.jaw_lower_rad, kinematics.jaw_upper_rad);
 }
 
-FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path) {
+FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path,
+                                           const std::filesystem::path& config_dir) {
   const nlohmann::json doc = load_json_file(path);
-  return parse_firmware_sim_config(doc, path.string(), path.parent_path());
+  return parse_firmware_sim_config(doc, path.string(), path.parent_path(), config_dir);
 }
 
 }  // namespace needlepick::firmware_sim

@@ -96,8 +96,9 @@ struct KinematicErrorConfig {
 
 /// The simulated PSM: its loop rate, timing of the state machine and per-axis parameters.
 struct ArmConfig {
-  /// PSM kinematics file; empty means default_psm_kinematics_path(). A relative path in the
-  /// file is resolved against the config file's directory. Default empty.
+  /// PSM kinematics file. A relative path in the file is resolved against the config file's
+  /// directory; a file that names none gets the shipped one (parse_arm_config's `config_dir`).
+  /// Default empty (load_arm_kinematics refuses it).
   std::filesystem::path kinematics_file;
   /// IO/PID loop rate. Hz. Default 1500 (dVRK).
   int pid_rate_hz = 1500;
@@ -177,17 +178,22 @@ struct FirmwareSimConfig {
 };
 
 /// Parses a firmware_sim document (`file` names it in errors; relative paths resolve against
-/// `base_dir`). Throws ConfigError naming the file and field.
+/// `base_dir`; an arm that names no kinematics gets default_psm_kinematics_path(config_dir),
+/// `config_dir` being the shipped configuration). Throws ConfigError naming the file and field.
 FirmwareSimConfig parse_firmware_sim_config(const nlohmann::json& doc, const std::string& file,
-                                            const std::filesystem::path& base_dir);
-/// Reads and parses a firmware_sim file.
-FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path);
+                                            const std::filesystem::path& base_dir,
+                                            const std::filesystem::path& config_dir);
+/// Reads and parses a firmware_sim file (relative paths resolve against its directory).
+FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path,
+                                           const std::filesystem::path& config_dir);
 
 /// The "arm" and "judge" sections on their own, for callers that read the file themselves.
-ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& base_dir);
+ArmConfig parse_arm_config(ConfigReader& section, const std::filesystem::path& base_dir,
+                           const std::filesystem::path& config_dir);
 JudgeConfig parse_judge_config(ConfigReader& section);
 
-/// The kinematics the arm config names (default_psm_kinematics_path() when it names none).
+/// The kinematics file of the arm config (set by parse_arm_config). Throws
+/// std::invalid_argument when it is empty, ConfigError when the file is bad.
 PsmKinematicsConfig load_arm_kinematics(const ArmConfig& arm);
 /// Checks the arm's initial and home joints against the kinematic limits; throws ConfigError
 /// naming `file` and the field (/arm/initial_joints/2, ...).

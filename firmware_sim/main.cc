@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "app/data_paths.h"
 #include "firmware_sim/udp_streamer.h"
 #include "robot_io/robot_io_config.h"
 #include "robot_io/sim_robot_io.h"
@@ -48,7 +49,9 @@ constexpr std::string_view kUsage =
     "  --streamer-config FILE         the arm streamer's configuration, upstream's format\n"
     "                                 (e.g. config/dvrk/streamer-PSM1.json)\n"
     "  --system-streamer-config FILE  the system streamer's (config/dvrk/streamer-system.json)\n"
-    "  --config FILE     firmware_sim configuration (default: config/firmware_sim.json)\n"
+    "  --config FILE     firmware_sim configuration (default: config/firmware_sim.json of the\n"
+    "                    data directory, ../share/needlepick beside this executable or\n"
+    "                    $NEEDLEPICK_DATA_DIR)\n"
     "  --seed S          seed of the simulation and of the fault injection (default 1)\n"
     "  --period S        the streamers' period in seconds (default 0.01, as upstream's example)\n"
     "  --drop P          probability of dropping each sent datagram (default 0)\n"
@@ -105,7 +108,6 @@ double parse_probability(std::string_view text, std::string_view flag) {
 
 Options parse_options(const std::vector<std::string_view>& args) {
   Options o;
-  o.sim.config_file = needlepick::default_firmware_sim_config_path();
   bool have_arm = false;
   for (std::size_t i = 0; i < args.size(); ++i) {
     const std::string_view flag = args[i];
@@ -181,7 +183,13 @@ nlohmann::json summary(const needlepick::UdpStreamerCounters& c, double uptime_s
 }
 
 int run(const Options& o) {
-  std::unique_ptr<needlepick::SimRobotIo> robot = needlepick::make_sim_robot_io(o.sim);
+  // The shipped configuration: the default --config and the files a config leaves out.
+  const std::filesystem::path& config_dir = needlepick::app::data_paths().config;
+  needlepick::SimRobotIoConfig sim = o.sim;
+  if (sim.config_file.empty()) {
+    sim.config_file = needlepick::default_firmware_sim_config_path(config_dir);
+  }
+  std::unique_ptr<needlepick::SimRobotIo> robot = needlepick::make_sim_robot_io(sim, config_dir);
   if (Status s = robot->configure(); !s) {
     return print_error(needlepick::status_slug(s.code()), "configure: " + s.message(), 1);
   }
@@ -210,7 +218,7 @@ int run(const Options& o) {
     std::cerr << "; system streamer to " << streamer_cfg.system->ip << ":"
               << streamer_cfg.system->port;
   }
-  std::cerr << " (seed " << o.sim.seed << ", config " << o.sim.config_file.string() << ")\n";
+  std::cerr << " (seed " << sim.seed << ", config " << sim.config_file.string() << ")\n";
 
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
@@ -279,6 +287,8 @@ int main(int argc, char** argv) {
   }
   try {
     return run(options);
+  } catch (const needlepick::app::DataDirError& e) {
+    return print_error("data_dir", e.what(), 1);
   } catch (const std::exception& e) {
     // Configuration errors (bad --config file or field) surface here, named by the config layer.
     return print_error("config", e.what(), 1);

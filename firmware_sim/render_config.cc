@@ -4,10 +4,6 @@
 #include <stdexcept>
 #include <string>
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick::firmware_sim {
 namespace {
 
@@ -153,7 +149,8 @@ RendererConfig parse_renderer_config(ConfigReader& r) {
 }
 
 SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& r,
-                                                    const std::filesystem::path& base_dir) {
+                                                    const std::filesystem::path& base_dir,
+                                                    const std::filesystem::path& config_dir) {
   SyntheticSourceConfig c;
   ConfigReader renderer = r.optional_object("renderer");
   c.renderer = parse_renderer_config(renderer);
@@ -162,7 +159,7 @@ SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& r,
     if (p.empty()) r.fail("camera_calibration", "must not be empty");
     c.camera_calibration = p.is_absolute() ? p : base_dir / p;
   } else {
-    c.camera_calibration = default_camera_calibration_path();
+    c.camera_calibration = default_camera_calibration_path(config_dir);
   }
   if (r.has("resolution_px")) {
     const auto res = r.fixed_numbers<2>("resolution_px");
@@ -183,19 +180,20 @@ SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& r,
   return c;
 }
 
-SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path) {
+SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path,
+                                                   const std::filesystem::path& config_dir) {
   const nlohmann::json doc = load_json_file(path);
   ConfigReader root(doc, path.string());
   root.check_header("renderer.schema.json", 1);
-  return parse_synthetic_source_config(root, path.parent_path());
+  return parse_synthetic_source_config(root, path.parent_path(), config_dir);
 }
 
-std::filesystem::path default_renderer_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "sim" / "renderer.json";
+std::filesystem::path default_renderer_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "sim" / "renderer.json";
 }
 
-std::filesystem::path default_camera_calibration_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "cameras" / "sim_endoscope.yaml";
+std::filesystem::path default_camera_calibration_path(const std::filesystem::path& config_dir) {
+  return config_dir / "cameras" / "sim_endoscope.yaml";
 }
 
 }  // namespace needlepick::firmware_sim

@@ -84,10 +84,11 @@ struct RendererConfig {
 /// Throws std::invalid_argument naming the field for an out-of-range value.
 void validate(const RendererConfig& config);
 
-/// config/sim/renderer.json of this source tree.
-std::filesystem::path default_renderer_config_path();
-/// config/cameras/sim_endoscope.yaml of this source tree: the nominal simulated endoscope.
-std::filesystem::path default_camera_calibration_path();
+/// The shipped simulated endoscope's renderer: sim/renderer.json of the configuration directory
+/// `config_dir`.
+std::filesystem::path default_renderer_config_path(const std::filesystem::path& config_dir);
+/// The nominal simulated endoscope: cameras/sim_endoscope.yaml of `config_dir`.
+std::filesystem::path default_camera_calibration_path(const std::filesystem::path& config_dir);
 
 /// Faults of the simulated camera, for the reliability tests. Every decision is drawn from the
 /// source's seed, per frame, so runs are reproducible.
@@ -115,9 +116,10 @@ struct CameraFaultConfig {
 struct SyntheticSourceConfig {
   RendererConfig renderer;
   /// The TRUE camera model of the simulated endoscope (OpenCV FileStorage YAML, see
-  /// vision/stereo_rig.h). Relative paths in a file are relative to that file. Default
-  /// config/cameras/sim_endoscope.yaml.
-  std::filesystem::path camera_calibration = default_camera_calibration_path();
+  /// vision/stereo_rig.h). Relative paths in a file are relative to that file; a file that
+  /// names none gets the shipped one (default_camera_calibration_path of the loader's
+  /// `config_dir`). Default empty: set it, or the file-loading SyntheticStereoSource refuses it.
+  std::filesystem::path camera_calibration;
   /// Per-eye image size; 0x0 keeps the calibration's own size, anything else rescales the
   /// camera model to it (see `rig_for_resolution`). Unit: px. Default 0x0.
   int width_px = 0;
@@ -134,12 +136,16 @@ void validate(const SyntheticSourceConfig& config);
 /// Throws ConfigError naming the file and the field.
 RendererConfig parse_renderer_config(ConfigReader& section);
 
-/// Reads the whole source configuration; relative paths resolve against `base_dir`.
+/// Reads the whole source configuration; relative paths resolve against `base_dir`, and a
+/// missing camera_calibration is default_camera_calibration_path(config_dir), `config_dir`
+/// being the shipped configuration.
 SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& root,
-                                                    const std::filesystem::path& base_dir);
+                                                    const std::filesystem::path& base_dir,
+                                                    const std::filesystem::path& config_dir);
 
 /// Loads config/sim/renderer.json-style files (checks "$schema" ends in renderer.schema.json
-/// and "version" is 1).
-SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path);
+/// and "version" is 1); relative paths resolve against the file's directory.
+SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path,
+                                                   const std::filesystem::path& config_dir);
 
 }  // namespace needlepick::firmware_sim

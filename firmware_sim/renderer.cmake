@@ -15,8 +15,6 @@ target_include_directories(needlepick_firmware_renderer PUBLIC ${CMAKE_SOURCE_DI
 target_include_directories(needlepick_firmware_renderer SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(needlepick_firmware_renderer
   PUBLIC needlepick_firmware_sim needlepick_vision ${OpenCV_LIBS})
-target_compile_definitions(needlepick_firmware_renderer PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_firmware_renderer)
 # The per-pixel sensor loops (blur aside, the bulk of a frame's time) only vectorise with
 # GCC's -O3 cost model; the rest of the renderer does not need it.

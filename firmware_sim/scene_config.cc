@@ -5,10 +5,6 @@
 #include <stdexcept>
 #include <string>
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick::firmware_sim {
 namespace {
 
@@ -342,8 +338,8 @@ SceneConfig load_scene_config(const std::filesystem::path& path) {
   return parse_scene_config(root);
 }
 
-std::filesystem::path default_scene_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "sim" / "scene.json";
+std::filesystem::path default_scene_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "sim" / "scene.json";
 }
 
 }  // namespace needlepick::firmware_sim

@@ -104,7 +104,7 @@ SceneConfig parse_scene_config(ConfigReader& section);
 /// Loads a scene file (checks "$schema" ends in scene.schema.json and "version" is 1).
 SceneConfig load_scene_config(const std::filesystem::path& path);
 
-/// config/sim/scene.json of this source tree.
-std::filesystem::path default_scene_config_path();
+/// The shipped simulated scene: sim/scene.json of the configuration directory `config_dir`.
+std::filesystem::path default_scene_config_path(const std::filesystem::path& config_dir);
 
 }  // namespace needlepick::firmware_sim

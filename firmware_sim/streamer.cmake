@@ -8,5 +8,7 @@ target_link_libraries(needlepick_firmware_streamer
 needlepick_target(needlepick_firmware_streamer)
 
 add_executable(firmware_sim main.cc)
-target_link_libraries(firmware_sim PRIVATE needlepick_firmware_streamer)
+# The executable, like needlepick, finds the shipped config with app/data_paths (a library that
+# depends on nothing); the firmware_sim libraries take every path as an argument.
+target_link_libraries(firmware_sim PRIVATE needlepick_firmware_streamer needlepick_data_paths)
 needlepick_target(firmware_sim)

@@ -1,6 +1,8 @@
 #include "firmware_sim/synthetic_stereo_source.h"
 
 #include <atomic>
+#include <filesystem>
+#include <stdexcept>
 #include <string>
 
 #include "firmware_sim/render_sensor.h"
@@ -22,13 +24,19 @@ const SyntheticSourceConfig& validated(const SyntheticSourceConfig& config) {
   return config;
 }
 
+const std::filesystem::path& calibration_file(const SyntheticSourceConfig& config) {
+  if (validated(config).camera_calibration.empty()) {
+    throw std::invalid_argument("camera_calibration: no camera model file given");
+  }
+  return config.camera_calibration;
+}
+
 }  // namespace
 
 SyntheticStereoSource::SyntheticStereoSource(const Scene& scene,
                                              const SyntheticSourceConfig& config,
                                              std::uint64_t seed)
-    : SyntheticStereoSource(scene, StereoRig::load(validated(config).camera_calibration), config,
-                            seed) {}
+    : SyntheticStereoSource(scene, StereoRig::load(calibration_file(config)), config, seed) {}
 
 SyntheticStereoSource::SyntheticStereoSource(const Scene& scene, const StereoRig& rig,
                                              const SyntheticSourceConfig& config,

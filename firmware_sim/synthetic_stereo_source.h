@@ -38,7 +38,7 @@ class SyntheticStereoSource final : public StereoSource {
  public:
   /// Loads the true camera model from `config.camera_calibration` (rescaled to the configured
   /// resolution). `scene` must outlive the source. Throws ConfigError for a bad calibration
-  /// file and std::invalid_argument for an invalid config.
+  /// file and std::invalid_argument for an invalid config or an empty camera_calibration.
   SyntheticStereoSource(const Scene& scene, const SyntheticSourceConfig& config,
                         std::uint64_t seed);
   /// Same with the camera model given (rescaled when the config asks for another resolution).

@@ -12,7 +12,8 @@ target_link_libraries(needlepick_catch_main PUBLIC Catch2::Catch2)
 function(needlepick_add_test)
   cmake_parse_arguments(T "SERIAL" "NAME" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
-  target_link_libraries(${T_NAME} PRIVATE needlepick_catch_main ${T_LIBS})
+  # needlepick_data_paths: support/shipped_config.h finds the configuration as the executables do.
+  target_link_libraries(${T_NAME} PRIVATE needlepick_catch_main needlepick_data_paths ${T_LIBS})
   target_include_directories(${T_NAME} PRIVATE ${CMAKE_SOURCE_DIR}/tests)
   target_compile_definitions(${T_NAME} PRIVATE
     NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}"

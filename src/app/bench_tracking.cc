@@ -11,6 +11,7 @@
 #include <random>
 #include <stdexcept>
 
+#include "app/data_paths.h"
 #include "core/frames.h"
 #include "core/statistics.h"
 #include "core/time.h"
@@ -671,22 +672,25 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
 
   // Configuration: the simulated scene, the TRUE camera (shared by renderer and trackers: the
   // calibration error budget is issue 5's subject, not this benchmark's), perception settings.
+  const std::filesystem::path& config_dir = data_paths().config;
   firmware_sim::SceneConfig scene_config = firmware_sim::load_scene_config(
-      or_default(options.scene_config, firmware_sim::default_scene_config_path()));
+      or_default(options.scene_config, firmware_sim::default_scene_config_path(config_dir)));
   if (options.start_in_motion) scene_config.assistant.waypoints.initial_hold_s = 0.0;
   // The instrument only passes in front of the needle; it must never take it over.
   scene_config.grasper.releases_on_psm_grasp = false;
   const firmware_sim::SyntheticSourceConfig source_config =
       firmware_sim::load_synthetic_source_config(
-          or_default(options.renderer_config, firmware_sim::default_renderer_config_path()));
+          or_default(options.renderer_config,
+                     firmware_sim::default_renderer_config_path(config_dir)),
+          config_dir);
   const std::filesystem::path camera_path =
       or_default(options.camera_calibration, source_config.camera_calibration);
   const StereoRig rig =
       firmware_sim::rig_for_resolution(StereoRig::load(camera_path), options.resolution);
   const VisionConfig vision_config =
-      load_vision_config(or_default(options.vision_config, default_vision_config_path()));
-  const PsmModel psm(
-      load_psm_kinematics(or_default(options.psm_kinematics, default_psm_kinematics_path())));
+      load_vision_config(or_default(options.vision_config, default_vision_config_path(config_dir)));
+  const PsmModel psm(load_psm_kinematics(
+      or_default(options.psm_kinematics, default_psm_kinematics_path(config_dir))));
   const NeedleModel needle_model(vision_config.needle);
 
   firmware_sim::Scene scene(scene_config, options.seed);

@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "app/data_paths.h"
 #include "calibration/absolute_orientation.h"
 #include "calibration/stereo_calibration.h"
 #include "calibration/transform_file.h"
@@ -262,12 +263,14 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
   std::filesystem::create_directories(options.out_dir);
   std::mt19937_64 rng(options.seed);
 
-  const StereoRig rig_true = StereoRig::load(
-      or_default(options.camera_calibration, firmware_sim::default_camera_calibration_path()));
+  const std::filesystem::path& config_dir = data_paths().config;
+  const StereoRig rig_true = StereoRig::load(or_default(
+      options.camera_calibration, firmware_sim::default_camera_calibration_path(config_dir)));
   const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(
-      or_default(options.scene_config, firmware_sim::default_scene_config_path()));
+      or_default(options.scene_config, firmware_sim::default_scene_config_path(config_dir)));
   const firmware_sim::SyntheticSourceConfig source = firmware_sim::load_synthetic_source_config(
-      or_default(options.renderer_config, firmware_sim::default_renderer_config_path()));
+      or_default(options.renderer_config, firmware_sim::default_renderer_config_path(config_dir)),
+      config_dir);
   firmware_sim::StereoRenderer renderer(scene, rig_true, source.renderer,
                                         options.seed * 0x9e3779b97f4a7c15ULL + 5);
 
@@ -336,7 +339,8 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
 
   // (c) X_RW from the tool tip on board corners.
   firmware_sim::FirmwareSimConfig arm_config = firmware_sim::load_firmware_sim_config(
-      or_default(options.firmware_sim_config, default_firmware_sim_config_path()));
+      or_default(options.firmware_sim_config, default_firmware_sim_config_path(config_dir)),
+      config_dir);
   arm_config.arm.kinematic_error.enabled = true;
   // The tip is meant to touch the boards here; the judge's board planes would count every
   // contact as a violation.

@@ -215,6 +215,8 @@ int dispatch(const std::vector<Subcommand>& commands, const std::vector<std::str
         {{"error",
           {{"code", "config"}, {"message", e.what()}, {"file", e.file()}, {"field", e.field()}}}});
     return 1;
+  } catch (const DataDirError& e) {
+    return print_error("data_dir", e.what(), 1);
   } catch (const std::exception& e) {
     return print_error("internal", e.what(), 1);
   }

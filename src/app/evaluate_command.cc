@@ -8,6 +8,7 @@
 #include <iostream>
 #include <limits>
 
+#include "app/data_paths.h"
 #include "app/system_config.h"
 #include "control/task_config.h"
 #include "evaluation/evaluation.h"
@@ -61,8 +62,9 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
                                        .count());
   }
 
-  const SystemConfig cfg =
-      load_system_config(args.optional("config").value_or(default_system_config_path().string()));
+  const std::filesystem::path& config_dir = data_paths().config;
+  const SystemConfig cfg = load_system_config(
+      args.optional("config").value_or(default_system_config_path(config_dir).string()));
   if (cfg.robot_io.backend != "sim") {
     throw usage_error(
         "evaluate runs the simulated dVRK: --config must select robot_io.backend "
@@ -70,17 +72,21 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
         cfg.robot_io.backend + "\"");
   }
   evaluation::SetupPaths paths;
+  paths.config_dir = config_dir;
   paths.kinematics = cfg.kinematics_file;
-  paths.firmware_sim = cfg.robot_io.sim.config_file.empty() ? default_firmware_sim_config_path()
-                                                            : cfg.robot_io.sim.config_file;
-  paths.scene = args.optional("scene").value_or(firmware_sim::default_scene_config_path().string());
-  paths.camera =
-      args.optional("camera").value_or(firmware_sim::default_renderer_config_path().string());
+  paths.firmware_sim = cfg.robot_io.sim.config_file.empty()
+                           ? default_firmware_sim_config_path(config_dir)
+                           : cfg.robot_io.sim.config_file;
+  paths.scene =
+      args.optional("scene").value_or(firmware_sim::default_scene_config_path(config_dir).string());
+  paths.camera = args.optional("camera").value_or(
+      firmware_sim::default_renderer_config_path(config_dir).string());
   paths.stereo_calibration = cfg.stereo_file;
   paths.X_EW = cfg.X_EW_file;
   paths.X_RW = cfg.X_RW_file;
-  paths.vision = args.optional("vision").value_or(default_vision_config_path().string());
-  paths.task = args.optional("task").value_or(control::default_task_config_path().string());
+  paths.vision = args.optional("vision").value_or(default_vision_config_path(config_dir).string());
+  paths.task =
+      args.optional("task").value_or(control::default_task_config_path(config_dir).string());
   const evaluation::TrialSetup setup = evaluation::load_trial_setup(paths);
 
   std::cerr << "evaluate: " << options.trials << " trials, seed " << options.seed << ", "

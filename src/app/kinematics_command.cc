@@ -1,5 +1,6 @@
 #include "app/kinematics_command.h"
 
+#include "app/data_paths.h"
 #include "core/config.h"
 #include "kinematics/psm_model.h"
 
@@ -10,8 +11,8 @@ nlohmann::json matrix_json(const Pose& X) { return to_row_major(X); }
 
 PsmModel load_model(const Arguments& args) {
   const auto path = args.optional("robot");
-  return PsmModel(
-      load_psm_kinematics(path ? std::filesystem::path(*path) : default_psm_kinematics_path()));
+  return PsmModel(load_psm_kinematics(path ? std::filesystem::path(*path)
+                                           : default_psm_kinematics_path(data_paths().config)));
 }
 
 nlohmann::json fk(const std::vector<std::string>& raw) {

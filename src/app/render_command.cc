@@ -10,6 +10,7 @@
 #include <string>
 #include <system_error>
 
+#include "app/data_paths.h"
 #include "core/config.h"
 #include "core/frames.h"
 #include "core/time.h"
@@ -83,17 +84,18 @@ nlohmann::json render_recording(const RenderOptions& options) {
                       std::to_string(options.resolution.height));
   }
 
+  const std::filesystem::path& config_dir = data_paths().config;
   const std::filesystem::path scene_path =
-      file_or_shipped(options.scene_config, firmware_sim::default_scene_config_path());
-  const std::filesystem::path renderer_path =
-      file_or_shipped(options.renderer_config, firmware_sim::default_renderer_config_path());
+      file_or_shipped(options.scene_config, firmware_sim::default_scene_config_path(config_dir));
+  const std::filesystem::path renderer_path = file_or_shipped(
+      options.renderer_config, firmware_sim::default_renderer_config_path(config_dir));
   firmware_sim::SceneConfig scene_config = firmware_sim::load_scene_config(scene_path);
   if (options.still) {
     scene_config.assistant.script = firmware_sim::MotionScript::kHold;
     scene_config.assistant.tremor.enabled = false;
   }
   const firmware_sim::SyntheticSourceConfig camera =
-      firmware_sim::load_synthetic_source_config(renderer_path);
+      firmware_sim::load_synthetic_source_config(renderer_path, config_dir);
   const StereoRig own_rig = StereoRig::load(camera.camera_calibration);
   const cv::Size size = size_given            ? options.resolution
                         : camera.width_px > 0 ? cv::Size(camera.width_px, camera.height_px)
@@ -119,8 +121,8 @@ nlohmann::json render_recording(const RenderOptions& options) {
   // The PSM instrument where the simulated arm starts (`run`'s sim robot after start-up): in
   // view above the needle, out of its way.
   SimRobotIoConfig arm_config;
-  arm_config.config_file = default_firmware_sim_config_path();
-  const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(arm_config);
+  arm_config.config_file = default_firmware_sim_config_path(config_dir);
+  const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(arm_config, config_dir);
   firmware_sim::Scene scene(scene_config, options.seed);
   scene.set_instrument(firmware_sim::instrument_state(arm->arm().model(), arm->arm().true_joints(),
                                                       arm->arm().true_jaw_rad()));

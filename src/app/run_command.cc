@@ -10,9 +10,12 @@
 #include <optional>
 #include <random>
 #include <sstream>
+#include <stdexcept>
 #include <string>
+#include <system_error>
 #include <thread>
 
+#include "app/data_paths.h"
 #include "app/system_config.h"
 #include "calibration/transform_file.h"
 #include "control/task_config.h"
@@ -82,10 +85,15 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
   const Pose X_EW = load_transform(cfg.X_EW_file, "X_EW");
   const Pose X_RW = load_transform(cfg.X_RW_file, "X_RW");
   const Pose X_RE = X_RW * X_EW.inverse();
-  VisionConfig vision = load_vision_config(files.vision);
-  control::TaskConfig task = control::load_task_config(files.task);
+  if (files.config_dir.empty()) {
+    throw std::invalid_argument("make_pipeline: RunFiles::config_dir is empty");
+  }
+  VisionConfig vision = load_vision_config(
+      files.vision.empty() ? default_vision_config_path(files.config_dir) : files.vision);
+  control::TaskConfig task = control::load_task_config(
+      files.task.empty() ? control::default_task_config_path(files.config_dir) : files.task);
 
-  std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io);
+  std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io, files.config_dir);
   const cv::Size image_size(cfg.image_width_px, cfg.image_height_px);
   std::unique_ptr<StereoSource> source = std::move(given_camera);
   const CameraConfig& cam = cfg.camera;
@@ -99,16 +107,16 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
     // The simulated endoscope films the simulated scene. With the sim backend the instrument in
     // view follows the arm's true joints; with a real arm the measured ones (hardware in the
     // loop with a simulated camera).
-    const std::filesystem::path camera_file = !files.camera.empty() ? files.camera
-                                              : !cam.sim_renderer.empty()
-                                                  ? cam.sim_renderer
-                                                  : firmware_sim::default_renderer_config_path();
-    const std::filesystem::path scene_file = !files.scene.empty() ? files.scene
-                                             : !cam.sim_scene.empty()
-                                                 ? cam.sim_scene
-                                                 : firmware_sim::default_scene_config_path();
+    const std::filesystem::path camera_file =
+        !files.camera.empty()       ? files.camera
+        : !cam.sim_renderer.empty() ? cam.sim_renderer
+                                    : firmware_sim::default_renderer_config_path(files.config_dir);
+    const std::filesystem::path scene_file =
+        !files.scene.empty()     ? files.scene
+        : !cam.sim_scene.empty() ? cam.sim_scene
+                                 : firmware_sim::default_scene_config_path(files.config_dir);
     const firmware_sim::SyntheticSourceConfig camera =
-        firmware_sim::load_synthetic_source_config(camera_file);
+        firmware_sim::load_synthetic_source_config(camera_file, files.config_dir);
     // The endoscope delivers the calibrated image size (calibration/image_size_px); a camera
     // file asking for another one is a mismatch, never silently overridden.
     if ((camera.width_px != 0 || camera.height_px != 0) &&
@@ -199,8 +207,9 @@ std::optional<std::string> listen_from_env() {
 nlohmann::json run(const std::vector<std::string>& raw) {
   const Arguments args(
       raw, {"config", "listen", "token", "task", "vision", "scene", "camera", "record"}, {"check"});
+  const DataPaths& data = data_paths();
   const std::filesystem::path config_path =
-      args.optional("config").value_or(default_system_config_path().string());
+      args.optional("config").value_or(default_system_config_path(data.config).string());
   const SystemConfig cfg = load_system_config(config_path);
   // Where the address came from, so that a bad one is named where the user wrote it.
   const std::optional<std::string> listen_arg = args.optional("listen");
@@ -226,7 +235,17 @@ nlohmann::json run(const std::vector<std::string>& raw) {
                       "'");
   }
 
+  // The status page is part of the installation: a data directory without it is refused here,
+  // not answered with 404s.
+  std::error_code page_error;
+  if (!std::filesystem::is_regular_file(data.web / "index.html", page_error)) {
+    throw CliError("data_dir", "the status page " + (data.web / "index.html").string() +
+                                   " is missing (data directory " + data.root.string() + ", from " +
+                                   data.found_from + ")");
+  }
+
   RunFiles files;
+  files.config_dir = data.config;
   if (auto f = args.optional("task")) files.task = *f;
   if (auto f = args.optional("vision")) files.vision = *f;
   if (auto f = args.optional("scene")) files.scene = *f;
@@ -267,7 +286,7 @@ nlohmann::json run(const std::vector<std::string>& raw) {
   if (generated) token = random_token();
   if (token.size() < 8) throw usage_error("--token must have at least 8 characters");
   server_config.token = token;
-  server_config.web_root = std::filesystem::path(NEEDLEPICK_WEB_DIR);
+  server_config.web_root = data.web;
   server_config.camera_source = cfg.camera.source;
   // The recording opens before anything starts: a path that cannot be written ends the run.
   std::unique_ptr<pipeline::McapRecorder> recorder;

@@ -18,13 +18,17 @@ namespace needlepick::app {
 
 std::vector<Subcommand> run_commands();
 
-/// The files `run` loads besides the system configuration (and those it names); each defaults
-/// to the shipped one (--task, --vision, --scene, --camera).
+/// The files `run` loads besides the system configuration (and those it names): the shipped
+/// ones of `config_dir` unless given (--task, --vision, --scene, --camera).
 struct RunFiles {
-  std::filesystem::path task = control::default_task_config_path();
-  std::filesystem::path vision = default_vision_config_path();
+  /// The shipped configuration (data_paths().config for `run`); also where the sim robot's
+  /// configuration finds the files it leaves out. Required.
+  std::filesystem::path config_dir;
+  /// Empty: config_dir's task.json and vision/vision.json.
+  std::filesystem::path task;
+  std::filesystem::path vision;
   /// The simulated scene the `sim` camera films, and that camera (renderer) itself; empty: the
-  /// system config's camera/sim files, else the shipped ones.
+  /// system config's camera/sim files, else config_dir's.
   std::filesystem::path scene;
   std::filesystem::path camera;
 };

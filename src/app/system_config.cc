@@ -2,14 +2,10 @@
 
 #include <system_error>
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick::app {
 
-std::filesystem::path default_system_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "system.sim.json";
+std::filesystem::path default_system_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "system.sim.json";
 }
 
 CameraConfig parse_camera_config(ConfigReader& section, const std::filesystem::path& dir) {

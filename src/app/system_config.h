@@ -81,6 +81,7 @@ std::string origin_problem(const std::string& origin);
 /// Same, from the parsed document of the file at `path` (relative paths resolve against its
 /// directory, and the files named must exist). Throws ConfigError.
 SystemConfig parse_system_config(const nlohmann::json& doc, const std::filesystem::path& path);
-std::filesystem::path default_system_config_path();
+/// The shipped system (simulated robot and camera): system.sim.json of `config_dir`.
+std::filesystem::path default_system_config_path(const std::filesystem::path& config_dir);
 
 }  // namespace needlepick::app

@@ -9,6 +9,7 @@
 #include <iostream>
 #include <memory>
 
+#include "app/data_paths.h"
 #include "core/config.h"
 #include "core/statistics.h"
 #include "vision/perception.h"
@@ -72,8 +73,10 @@ nlohmann::json track(const std::vector<std::string>& raw) {
   const Arguments args(
       raw, {"left", "right", "stereo", "needle", "vision", "out", "max-frames", "frame-rate"});
   const StereoRig rig = StereoRig::load(args.required("stereo"));
+  const std::optional<std::string> vision_file = args.optional("vision");
   VisionConfig vision =
-      load_vision_config(args.optional("vision").value_or(default_vision_config_path().string()));
+      load_vision_config(vision_file ? std::filesystem::path(*vision_file)
+                                     : default_vision_config_path(data_paths().config));
   if (const auto needle = args.optional("needle")) vision.needle = load_needle_file(*needle);
   const long long max_frames = args.integer("max-frames", 0, 0, 100000000);
   const std::vector<double> rate =

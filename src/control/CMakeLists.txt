@@ -11,6 +11,4 @@ add_library(needlepick_control
   task_controller.cc)
 target_link_libraries(needlepick_control PUBLIC needlepick_kinematics needlepick_vision
   needlepick_robot_io_api)
-target_compile_definitions(needlepick_control PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_control)

@@ -84,8 +84,8 @@ void validate(const TaskConfig& c) {
   require(c.joint_control.target_max_age_s > 0.0, "joint_control.target_max_age_s", "must be > 0");
 }
 
-std::filesystem::path default_task_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "task.json";
+std::filesystem::path default_task_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "task.json";
 }
 
 TaskConfig load_task_config(const std::filesystem::path& path) {

@@ -154,6 +154,7 @@ void validate(const TaskConfig& config);
 TaskConfig load_task_config(const std::filesystem::path& path);
 /// Same, from a parsed document; `file` names it in errors.
 TaskConfig parse_task_config(const nlohmann::json& doc, const std::string& file);
-std::filesystem::path default_task_config_path();
+/// The shipped task settings: task.json of the configuration directory `config_dir`.
+std::filesystem::path default_task_config_path(const std::filesystem::path& config_dir);
 
 }  // namespace needlepick::control

@@ -9,6 +9,4 @@ add_library(needlepick_evaluation
 target_link_libraries(needlepick_evaluation PUBLIC needlepick_control needlepick_robot_io
   needlepick_protocol
   needlepick_firmware_renderer needlepick_calibration)
-target_compile_definitions(needlepick_evaluation PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_evaluation)

@@ -53,9 +53,9 @@ TrialSetup load_trial_setup(const SetupPaths& p) {
   TrialSetup s;
   s.kinematics = load_psm_kinematics(p.kinematics);
   s.firmware_file = p.firmware_sim;
-  s.firmware = firmware_sim::load_firmware_sim_config(p.firmware_sim);
+  s.firmware = firmware_sim::load_firmware_sim_config(p.firmware_sim, p.config_dir);
   s.scene = firmware_sim::load_scene_config(p.scene);
-  s.camera = firmware_sim::load_synthetic_source_config(p.camera);
+  s.camera = firmware_sim::load_synthetic_source_config(p.camera, p.config_dir);
   s.true_rig = StereoRig::load(s.camera.camera_calibration);
   if (s.camera.width_px > 0) {
     s.true_rig = firmware_sim::rig_for_resolution(*s.true_rig,

@@ -44,6 +44,9 @@ struct TrialSetup {
 };
 
 struct SetupPaths {
+  /// The shipped configuration: the files the others leave out (the firmware_sim arm's
+  /// kinematics, the renderer's camera model) come from here.
+  std::filesystem::path config_dir;
   std::filesystem::path kinematics;
   std::filesystem::path firmware_sim;
   std::filesystem::path scene;

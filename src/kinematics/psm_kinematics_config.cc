@@ -2,14 +2,10 @@
 
 #include <cmath>
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick {
 
-std::filesystem::path default_psm_kinematics_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "robot" / "psm_lnd400006.json";
+std::filesystem::path default_psm_kinematics_path(const std::filesystem::path& config_dir) {
+  return config_dir / "robot" / "psm_lnd400006.json";
 }
 
 PsmKinematicsConfig parse_psm_kinematics(const nlohmann::json& doc, const std::string& file) {

@@ -81,7 +81,8 @@ PsmKinematicsConfig load_psm_kinematics(const std::filesystem::path& path);
 /// Same, from an already parsed document (`file` names it in errors).
 PsmKinematicsConfig parse_psm_kinematics(const nlohmann::json& doc, const std::string& file);
 
-/// The shipped Classic PSM with Large Needle Driver 400006 (config/robot/psm_lnd400006.json).
-std::filesystem::path default_psm_kinematics_path();
+/// The shipped Classic PSM with Large Needle Driver 400006: robot/psm_lnd400006.json of the
+/// configuration directory `config_dir`.
+std::filesystem::path default_psm_kinematics_path(const std::filesystem::path& config_dir);
 
 }  // namespace needlepick

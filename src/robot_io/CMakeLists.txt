@@ -15,6 +15,4 @@ add_library(needlepick_robot_io
 target_link_libraries(needlepick_robot_io
   PUBLIC needlepick_robot_io_api needlepick_kinematics needlepick_firmware_sim
   PRIVATE Boost::headers)
-target_compile_definitions(needlepick_robot_io PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_robot_io)

@@ -3,10 +3,6 @@
 #include <stdexcept>
 #include <system_error>
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick {
 
 HostPort parse_host_port(const std::string& text, const std::string& what) {
@@ -30,8 +26,8 @@ HostPort parse_host_port(const std::string& text, const std::string& what) {
   return out;
 }
 
-std::filesystem::path default_firmware_sim_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "firmware_sim.json";
+std::filesystem::path default_firmware_sim_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "firmware_sim.json";
 }
 
 RobotIoConfig parse_robot_io_config(ConfigReader& section, const std::filesystem::path& base_dir) {

@@ -49,8 +49,8 @@ HostPort parse_host_port(const std::string& text, const std::string& what);
 
 /// Settings of the `sim` backend (firmware_sim linked in process).
 struct SimRobotIoConfig {
-  /// firmware_sim configuration file (arm dynamics, noise, kinematic error).
-  /// Default: config/firmware_sim.json.
+  /// firmware_sim configuration file (arm dynamics, noise, kinematic error). Empty (the
+  /// default): firmware_sim.json of the configuration directory make_sim_robot_io is given.
   std::filesystem::path config_file;
   /// Seed of every random process in the simulation. Default 1.
   std::uint64_t seed = 1;
@@ -68,7 +68,7 @@ struct RobotIoConfig {
 /// Reads the "robot_io" object; relative paths are resolved against `base_dir`.
 RobotIoConfig parse_robot_io_config(ConfigReader& section, const std::filesystem::path& base_dir);
 
-/// config/firmware_sim.json of this source tree.
-std::filesystem::path default_firmware_sim_config_path();
+/// The shipped simulated dVRK: firmware_sim.json of the configuration directory `config_dir`.
+std::filesystem::path default_firmware_sim_config_path(const std::filesystem::path& config_dir);
 
 }  // namespace needlepick

@@ -6,8 +6,9 @@
 
 namespace needlepick {
 
-std::unique_ptr<RobotIo> make_robot_io(const RobotIoConfig& cfg) {
-  if (cfg.backend == "sim") return make_sim_robot_io(cfg.sim);
+std::unique_ptr<RobotIo> make_robot_io(const RobotIoConfig& cfg,
+                                       const std::filesystem::path& config_dir) {
+  if (cfg.backend == "sim") return make_sim_robot_io(cfg.sim, config_dir);
   if (cfg.backend == "dvrk") return make_dvrk_robot_io(cfg.dvrk);
   throw ConfigError("robot_io", "/robot_io/backend", "unknown backend '" + cfg.backend + "'");
 }

@@ -2,6 +2,7 @@
 // which robot it drives.
 #pragma once
 
+#include <filesystem>
 #include <memory>
 
 #include "robot_io/robot_io.h"
@@ -9,8 +10,10 @@
 
 namespace needlepick {
 
-/// Builds (but does not configure or activate) the backend of `cfg`. Throws ConfigError when the
-/// backend's own configuration (e.g. the firmware_sim file) is invalid.
-std::unique_ptr<RobotIo> make_robot_io(const RobotIoConfig& cfg);
+/// Builds (but does not configure or activate) the backend of `cfg`; `config_dir`, the shipped
+/// configuration, holds the files the sim backend's own configuration leaves out. Throws
+/// ConfigError when the backend's own configuration (e.g. the firmware_sim file) is invalid.
+std::unique_ptr<RobotIo> make_robot_io(const RobotIoConfig& cfg,
+                                       const std::filesystem::path& config_dir);
 
 }  // namespace needlepick

@@ -196,10 +196,12 @@ Status SimRobotIo::hold() {
   return Status::ok();
 }
 
-std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg) {
+std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg,
+                                              const std::filesystem::path& config_dir) {
   const std::filesystem::path file =
-      cfg.config_file.empty() ? default_firmware_sim_config_path() : cfg.config_file;
-  return make_sim_robot_io(firmware_sim::load_firmware_sim_config(file), file, cfg.seed);
+      cfg.config_file.empty() ? default_firmware_sim_config_path(config_dir) : cfg.config_file;
+  return make_sim_robot_io(firmware_sim::load_firmware_sim_config(file, config_dir), file,
+                           cfg.seed);
 }
 
 std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,

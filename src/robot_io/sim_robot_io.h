@@ -88,10 +88,12 @@ class SimRobotIo final : public RobotIo {
   RobotIoCounters counters_;
 };
 
-/// Builds the `sim` backend: loads cfg.config_file (default_firmware_sim_config_path() when
-/// empty) and the kinematics file its "arm" section names (default_psm_kinematics_path() when
-/// it names none). Throws ConfigError naming the file and field on a bad configuration.
-std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg);
+/// Builds the `sim` backend: loads cfg.config_file (default_firmware_sim_config_path(config_dir)
+/// when empty) and the kinematics file its "arm" section names
+/// (default_psm_kinematics_path(config_dir) when it names none); `config_dir` is the shipped
+/// configuration. Throws ConfigError naming the file and field on a bad configuration.
+std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg,
+                                              const std::filesystem::path& config_dir);
 /// Same from an already loaded (and possibly modified) config; `file` names it in errors.
 std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,
                                               const std::filesystem::path& file,

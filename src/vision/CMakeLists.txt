@@ -22,6 +22,4 @@ target_include_directories(needlepick_vision PUBLIC ${CMAKE_SOURCE_DIR}/src)
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(needlepick_vision PUBLIC needlepick_core ${OpenCV_LIBS})
-target_compile_definitions(needlepick_vision PRIVATE
-  NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
 needlepick_target(needlepick_vision)

@@ -4,10 +4,6 @@
 
 #include "core/config.h"
 
-#ifndef NEEDLEPICK_CONFIG_DIR
-#error "NEEDLEPICK_CONFIG_DIR must be defined by the build"
-#endif
-
 namespace needlepick {
 namespace {
 
@@ -168,12 +164,12 @@ FrameCheckConfig parse_frame_check(ConfigReader r) {
 
 }  // namespace
 
-std::filesystem::path default_vision_config_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "vision" / "vision.json";
+std::filesystem::path default_vision_config_path(const std::filesystem::path& config_dir) {
+  return config_dir / "vision" / "vision.json";
 }
 
-std::filesystem::path default_stereo_calibration_path() {
-  return std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "cameras" / "sim_endoscope.yaml";
+std::filesystem::path default_stereo_calibration_path(const std::filesystem::path& config_dir) {
+  return config_dir / "cameras" / "sim_endoscope.yaml";
 }
 
 VisionConfig load_vision_config(const std::filesystem::path& path) {

@@ -32,10 +32,11 @@ struct VisionConfig {
   FrameCheckConfig frame_check;
 };
 
-/// config/vision/vision.json of the source tree.
-std::filesystem::path default_vision_config_path();
-/// config/cameras/sim_endoscope.yaml of the source tree (the nominal simulated endoscope).
-std::filesystem::path default_stereo_calibration_path();
+/// The shipped perception settings: vision/vision.json of the configuration directory
+/// `config_dir`.
+std::filesystem::path default_vision_config_path(const std::filesystem::path& config_dir);
+/// The nominal simulated endoscope: cameras/sim_endoscope.yaml of `config_dir`.
+std::filesystem::path default_stereo_calibration_path(const std::filesystem::path& config_dir);
 
 /// Reads and validates a vision settings file; throws ConfigError naming file and field.
 VisionConfig load_vision_config(const std::filesystem::path& path);

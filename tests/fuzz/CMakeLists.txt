@@ -26,8 +26,6 @@ if(NEEDLEPICK_FUZZ)
   target_link_libraries(needlepick_fuzz_parsers PUBLIC needlepick_core ${OpenCV_LIBS})
   # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
   target_include_directories(needlepick_fuzz_parsers SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-  target_compile_definitions(needlepick_fuzz_parsers PRIVATE
-    NEEDLEPICK_CONFIG_DIR="${NEEDLEPICK_CONFIG_DIR}")
   needlepick_target(needlepick_fuzz_parsers)
   set(libs_rpc_request needlepick_fuzz_parsers)
   set(libs_foxglove_message needlepick_fuzz_parsers)

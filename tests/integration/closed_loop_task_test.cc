@@ -8,6 +8,7 @@
 
 #include "evaluation/evaluation.h"
 #include "evaluation/lockstep_trial.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::evaluation;
@@ -16,8 +17,9 @@ namespace {
 
 const TrialSetup& setup() {
   static const TrialSetup s = [] {
-    const std::filesystem::path c = NEEDLEPICK_CONFIG_DIR;
+    const std::filesystem::path& c = shipped_config_dir();
     SetupPaths p;
+    p.config_dir = c;
     p.kinematics = c / "robot" / "psm_lnd400006.json";
     p.firmware_sim = c / "firmware_sim.json";
     p.scene = c / "sim" / "scene.json";

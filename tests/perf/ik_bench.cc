@@ -28,6 +28,7 @@
 
 #include "kdl_psm_chain.h"
 #include "kinematics/psm_model.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using Json = nlohmann::ordered_json;
@@ -46,7 +47,7 @@ constexpr int kWarmupSolves = 500;
 struct Options {
   int poses = 10000;
   std::uint64_t seed = 1;
-  std::filesystem::path config = default_psm_kinematics_path();
+  std::filesystem::path config = default_psm_kinematics_path(shipped_config_dir());
 };
 
 struct Goal {

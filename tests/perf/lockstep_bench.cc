@@ -23,6 +23,7 @@
 #include <string>
 
 #include "robot_io/sim_robot_io.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 
@@ -68,7 +69,7 @@ int main(int argc, char** argv) {
   try {
     SimRobotIoConfig cfg;
     cfg.seed = seed;
-    io = make_sim_robot_io(cfg);
+    io = make_sim_robot_io(cfg, shipped_config_dir());
   } catch (const std::exception& e) {
     fail("config", e.what());
   }

@@ -2,4 +2,7 @@
 # core; prints one JSON object. Lands in build/bin.
 add_executable(render_bench render_bench.cc)
 target_link_libraries(render_bench PRIVATE needlepick_firmware_renderer)
+# support/shipped_config.h: the shipped configuration, found as the executables find theirs.
+target_link_libraries(render_bench PRIVATE needlepick_data_paths)
+target_include_directories(render_bench PRIVATE ${CMAKE_SOURCE_DIR}/tests)
 needlepick_target(render_bench)

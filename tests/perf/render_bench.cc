@@ -16,6 +16,7 @@
 #include "firmware_sim/render_config.h"
 #include "firmware_sim/scene.h"
 #include "firmware_sim/stereo_renderer.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
@@ -93,11 +94,11 @@ int main(int argc, char** argv) {
   }
   if (frames < 1) fail("invalid_argument", "--frames must be >= 1");
   try {
-    const SyntheticSourceConfig config =
-        load_synthetic_source_config(default_renderer_config_path());
+    const SyntheticSourceConfig config = load_synthetic_source_config(
+        default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
     const StereoRig rig = StereoRig::load(config.camera_calibration);
-    Scene scene_vga(load_scene_config(default_scene_config_path()), seed);
-    Scene scene_hd(load_scene_config(default_scene_config_path()), seed);
+    Scene scene_vga(load_scene_config(default_scene_config_path(shipped_config_dir())), seed);
+    Scene scene_hd(load_scene_config(default_scene_config_path(shipped_config_dir())), seed);
     cv::Mat left;
     cv::Mat right;
     const Figures vga = run(scene_vga, rig, config.renderer, frames, seed, left, right);

@@ -11,3 +11,7 @@ needlepick_add_test(NAME app_system_config_test
 needlepick_add_test(NAME app_render_test
   SOURCES render_command_test.cc
   LIBS needlepick_app_lib LABELS unit)
+# Where the executables find config/ and web/: NEEDLEPICK_DATA_DIR, else beside the executable.
+needlepick_add_test(NAME app_data_paths_test
+  SOURCES data_paths_test.cc
+  LIBS needlepick_data_paths LABELS unit)

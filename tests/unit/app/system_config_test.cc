@@ -5,6 +5,8 @@
 #include <catch2/catch.hpp>
 #include <string>
 
+#include "support/shipped_config.h"
+
 using namespace needlepick;
 using namespace needlepick::app;
 
@@ -12,7 +14,9 @@ namespace {
 
 const std::filesystem::path kPath = std::filesystem::path(NEEDLEPICK_CONFIG_DIR) / "test.json";
 
-nlohmann::json shipped() { return load_json_file(default_system_config_path()); }
+nlohmann::json shipped() {
+  return load_json_file(default_system_config_path(shipped_config_dir()));
+}
 
 std::string field_of_error(const nlohmann::json& doc) {
   try {

@@ -6,11 +6,13 @@
 
 #include "kinematics/psm_model.h"
 #include "robot_io/robot_io.h"
+#include "support/shipped_config.h"
 
 namespace needlepick::control::testing {
 
 inline const PsmModel& psm_model() {
-  static const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  static const PsmModel model(
+      load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   return model;
 }
 

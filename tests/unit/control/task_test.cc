@@ -11,6 +11,7 @@
 #include "control/task_controller.h"
 #include "control_test_support.h"
 #include "core/config.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::control;
@@ -255,7 +256,7 @@ TEST_CASE("grasp planner: jaw axis through the needle plane, 2/3 from the tip, r
 TEST_CASE("task: transitions, abort from every state holds at the measured position",
           "[control][task]") {
   const NeedleModel needle;
-  const TaskConfig config = load_task_config(default_task_config_path());
+  const TaskConfig config = load_task_config(default_task_config_path(shipped_config_dir()));
   const Pose X_RW = scene_X_RW();
   const Pose X_RE = X_RW * scene_X_WE();
   TaskController task(psm_model(), needle, config, X_RE, X_RW);
@@ -361,7 +362,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
   // (e.g. a fresh simulated scene's first waypoint move, 1 s after `reset`). Closing the jaws
   // where it was is a certain miss (grasp_failed): the task must notice and follow it again.
   const NeedleModel needle;
-  const TaskConfig config = load_task_config(default_task_config_path());
+  const TaskConfig config = load_task_config(default_task_config_path(shipped_config_dir()));
   const Pose X_RW = scene_X_RW();
   const Pose X_RE = X_RW * scene_X_WE();
   TaskController task(psm_model(), needle, config, X_RE, X_RW);
@@ -420,7 +421,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
 }
 
 TEST_CASE("task config: defaults load and a bad field is named", "[control][config]") {
-  const TaskConfig c = load_task_config(default_task_config_path());
+  const TaskConfig c = load_task_config(default_task_config_path(shipped_config_dir()));
   CHECK(c.follow.offset_W_z_m == Approx(0.025));
   CHECK(c.grasp.arc_fraction_from_tip == Approx(2.0 / 3.0));
   const auto dir = std::filesystem::temp_directory_path() / "needlepick_task_config_test";

@@ -4,6 +4,7 @@
 #include <numbers>
 
 #include "arm_test_support.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
@@ -15,7 +16,8 @@ nlohmann::json shipped_doc() { return load_json_file(shipped_config_path()); }
 
 std::string error_of(const nlohmann::json& doc) {
   try {
-    parse_firmware_sim_config(doc, "fs.json", std::filesystem::path(NEEDLEPICK_CONFIG_DIR));
+    parse_firmware_sim_config(doc, "fs.json", std::filesystem::path(NEEDLEPICK_CONFIG_DIR),
+                              shipped_config_dir());
   } catch (const ConfigError& e) {
     return e.field() + " | " + e.what();
   }
@@ -69,8 +71,9 @@ TEST_CASE("A minimal file and a file with a scene section load", "[firmware_sim]
   doc["scene"] = {{"needle", {{"arc_m", 0.026}}}, {"anything", true}};
   CHECK(error_of(doc) == "no error");
   const FirmwareSimConfig cfg =
-      parse_firmware_sim_config(doc, "fs.json", std::filesystem::path("."));
-  CHECK(cfg.arm.kinematics_file.empty());
+      parse_firmware_sim_config(doc, "fs.json", std::filesystem::path("."), shipped_config_dir());
+  // No "kinematics": the shipped robot.
+  CHECK(cfg.arm.kinematics_file == default_psm_kinematics_path(shipped_config_dir()));
   CHECK(cfg.arm.axes[2].p_gain == 6000.0);
 }
 
@@ -138,7 +141,8 @@ TEST_CASE("Bad firmware_sim files are refused naming the file and the field",
 TEST_CASE("Workspace planes are read in frame R with unit normals", "[firmware_sim][config]") {
   nlohmann::json doc = shipped_doc();
   doc["judge"]["workspace_planes"] = {{{"point", {0.01, 0.0, -0.12}}, {"normal", {0, 0, 2}}}};
-  const FirmwareSimConfig cfg = parse_firmware_sim_config(doc, "fs.json", NEEDLEPICK_CONFIG_DIR);
+  const FirmwareSimConfig cfg =
+      parse_firmware_sim_config(doc, "fs.json", NEEDLEPICK_CONFIG_DIR, shipped_config_dir());
   REQUIRE(cfg.judge.workspace_planes.size() == 1);
   CHECK(cfg.judge.workspace_planes[0].n_R_outward == Vector3::UnitZ());
   CHECK(cfg.judge.workspace_planes[0].p_R_point.z() == -0.12);

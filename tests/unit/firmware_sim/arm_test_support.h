@@ -8,6 +8,7 @@
 #include "firmware_sim/arm_config.h"
 #include "firmware_sim/psm_arm.h"
 #include "kinematics/psm_model.h"
+#include "support/shipped_config.h"
 
 namespace needlepick::firmware_sim::test {
 
@@ -18,12 +19,14 @@ inline std::filesystem::path shipped_config_path() {
 }
 
 inline const FirmwareSimConfig& shipped() {
-  static const FirmwareSimConfig config = load_firmware_sim_config(shipped_config_path());
+  static const FirmwareSimConfig config =
+      load_firmware_sim_config(shipped_config_path(), shipped_config_dir());
   return config;
 }
 
 inline const PsmModel& nominal_model() {
-  static const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  static const PsmModel model(
+      load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   return model;
 }
 

@@ -10,11 +10,14 @@
 #include "firmware_sim/render_config.h"
 #include "firmware_sim/scene.h"
 #include "firmware_sim/stereo_renderer.h"
+#include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 
 namespace needlepick::firmware_sim::testing {
 
-inline StereoRig shipped_rig() { return StereoRig::load(default_camera_calibration_path()); }
+inline StereoRig shipped_rig() {
+  return StereoRig::load(default_camera_calibration_path(shipped_config_dir()));
+}
 
 inline SceneConfig still_scene_config() {
   SceneConfig c;

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "scene_test_support.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
@@ -41,7 +42,7 @@ SceneConfig parse_body(const std::string& body) {
 
 TEST_CASE("The shipped scene loads and matches the documented defaults",
           "[firmware_sim][scene][config]") {
-  const SceneConfig c = load_scene_config(default_scene_config_path());
+  const SceneConfig c = load_scene_config(default_scene_config_path(shipped_config_dir()));
   const SceneConfig d;
   CHECK(c.X_RW.isApprox(d.X_RW, 1e-12));
   CHECK(c.camera.X_WE.isApprox(d.camera.X_WE, 1e-12));

@@ -7,6 +7,7 @@
 
 #include "kinematics/psm_kinematics_config.h"
 #include "scene_test_support.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
@@ -70,7 +71,7 @@ TEST_CASE("Scene frames are consistent", "[firmware_sim][scene]") {
 
 TEST_CASE("The default needle is reachable by the PSM from above",
           "[firmware_sim][scene][kinematics]") {
-  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   Scene scene(SceneConfig{}, 1);
   // Jaw tip at the middle marker, pointing down along -z_W (the paper's approach direction),
   // and 25 mm above it (the follow offset).

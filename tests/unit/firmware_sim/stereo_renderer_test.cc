@@ -8,6 +8,7 @@
 
 #include "firmware_sim/render_sensor.h"
 #include "render_test_support.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;
@@ -356,8 +357,8 @@ TEST_CASE("Calibration boards are found with corners at the ground truth",
 }
 
 TEST_CASE("Renderer configuration loads strictly", "[firmware_sim][renderer][config]") {
-  const SyntheticSourceConfig shipped =
-      load_synthetic_source_config(default_renderer_config_path());
+  const SyntheticSourceConfig shipped = load_synthetic_source_config(
+      default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
   CHECK(shipped.renderer.lighting.light_level_percent == 30.0);
   CHECK(shipped.frame_rate_hz == 25.0);
   CHECK(shipped.camera_calibration.filename() == "sim_endoscope.yaml");
@@ -368,7 +369,7 @@ TEST_CASE("Renderer configuration loads strictly", "[firmware_sim][renderer][con
     try {
       ConfigReader root(doc, "renderer.json");
       root.check_header("renderer.schema.json", 1);
-      parse_synthetic_source_config(root, ".");
+      parse_synthetic_source_config(root, ".", shipped_config_dir());
     } catch (const ConfigError& e) {
       CHECK(e.file() == "renderer.json");
       return e.field();

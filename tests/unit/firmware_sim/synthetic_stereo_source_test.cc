@@ -15,6 +15,7 @@ namespace {
 
 SyntheticSourceConfig source_config() {
   SyntheticSourceConfig c;
+  c.camera_calibration = default_camera_calibration_path(shipped_config_dir());
   c.renderer = clean_config();
   c.renderer.sensor.noise_std = 2.0;  // so that every frame's pixels differ
   return c;

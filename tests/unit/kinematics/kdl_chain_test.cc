@@ -7,13 +7,15 @@
 
 #include "kdl_psm_chain.h"
 #include "kinematics/psm_model.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 
 namespace {
 
 const PsmKinematicsConfig& shipped_config() {
-  static const PsmKinematicsConfig c = load_psm_kinematics(default_psm_kinematics_path());
+  static const PsmKinematicsConfig c =
+      load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir()));
   return c;
 }
 

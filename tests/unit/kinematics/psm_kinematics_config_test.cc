@@ -3,11 +3,15 @@
 #include <catch2/catch.hpp>
 #include <numbers>
 
+#include "support/shipped_config.h"
+
 using namespace needlepick;
 
 namespace {
 
-nlohmann::json shipped() { return load_json_file(default_psm_kinematics_path()); }
+nlohmann::json shipped() {
+  return load_json_file(default_psm_kinematics_path(shipped_config_dir()));
+}
 
 std::string error_of(const nlohmann::json& doc) {
   try {
@@ -21,7 +25,8 @@ std::string error_of(const nlohmann::json& doc) {
 }  // namespace
 
 TEST_CASE("The shipped PSM file holds the dVRK DH table with exact pi/2", "[kinematics][config]") {
-  const PsmKinematicsConfig cfg = load_psm_kinematics(default_psm_kinematics_path());
+  const PsmKinematicsConfig cfg =
+      load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir()));
   CHECK(cfg.joints[0].alpha_rad == std::numbers::pi / 2);
   CHECK(cfg.joints[0].offset == std::numbers::pi / 2);
   CHECK(cfg.joints[2].type == JointType::kPrismatic);

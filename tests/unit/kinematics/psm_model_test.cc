@@ -4,12 +4,14 @@
 #include <cmath>
 #include <random>
 
+#include "support/shipped_config.h"
+
 using namespace needlepick;
 
 namespace {
 
 const PsmModel& model() {
-  static const PsmModel m(load_psm_kinematics(default_psm_kinematics_path()));
+  static const PsmModel m(load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   return m;
 }
 

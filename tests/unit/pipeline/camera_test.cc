@@ -16,12 +16,20 @@
 #include "firmware_sim/sim_camera.h"
 #include "kinematics/psm_model.h"
 #include "robot_io/sim_robot_io.h"
+#include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 
 using namespace needlepick;
 using namespace std::chrono_literals;
 
 namespace {
+
+/// The shipped files `run` loads by default.
+app::RunFiles shipped_run_files() {
+  app::RunFiles files;
+  files.config_dir = shipped_config_dir();
+  return files;
+}
 
 bool wait_for(const std::function<bool()>& ok, std::chrono::seconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
@@ -41,7 +49,8 @@ std::filesystem::path fresh_dir(const std::string& name) {
 }
 
 app::SystemConfig shipped_config() {
-  app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  app::SystemConfig cfg =
+      app::load_system_config(app::default_system_config_path(shipped_config_dir()));
   cfg.control_fifo_priority = 0;
   return cfg;
 }
@@ -103,7 +112,7 @@ TEST_CASE("camera: run refuses a frozen camera and eyes out of sync as evaluate 
   pc.auto_enable = false;
   auto camera = std::make_unique<ScriptedCamera>(cv::Size(cfg.image_width_px, cfg.image_height_px));
   std::unique_ptr<pipeline::RealtimeRunner> runner =
-      app::make_pipeline(cfg, app::RunFiles{}, pc, std::move(camera));
+      app::make_pipeline(cfg, shipped_run_files(), pc, std::move(camera));
   runner->start();
   const bool ended = wait_for([&] { return runner->camera().exhausted; }, 30s);
   // Let the tracking and estimation threads finish the last frames.
@@ -141,18 +150,19 @@ TEST_CASE("camera: run with recorded images tracks the needle they show",
   const auto dir = fresh_dir("images");
   std::filesystem::create_directories(dir / "left");
   std::filesystem::create_directories(dir / "right");
-  const firmware_sim::SyntheticSourceConfig render =
-      firmware_sim::load_synthetic_source_config(firmware_sim::default_renderer_config_path());
+  const firmware_sim::SyntheticSourceConfig render = firmware_sim::load_synthetic_source_config(
+      firmware_sim::default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
   const StereoRig true_rig =
       firmware_sim::rig_for_resolution(StereoRig::load(render.camera_calibration), size);
   firmware_sim::SimCamera recorder(
-      firmware_sim::load_scene_config(firmware_sim::default_scene_config_path()), true_rig, render,
-      7);
+      firmware_sim::load_scene_config(
+          firmware_sim::default_scene_config_path(shipped_config_dir())),
+      true_rig, render, 7);
   {
     // The instrument where the simulated arm starts (out of the needle's way).
     SimRobotIoConfig sim_cfg;
-    sim_cfg.config_file = default_firmware_sim_config_path();
-    const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
+    sim_cfg.config_file = default_firmware_sim_config_path(shipped_config_dir());
+    const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg, shipped_config_dir());
     recorder.feed_instrument(firmware_sim::instrument_state(
         arm->arm().model(), arm->arm().true_joints(), arm->arm().true_jaw_rad()));
   }
@@ -174,7 +184,8 @@ TEST_CASE("camera: run with recorded images tracks the needle they show",
   cfg.camera.frame_rate_hz = 25.0;
   pipeline::PipelineConfig pc;
   pc.auto_enable = false;
-  std::unique_ptr<pipeline::RealtimeRunner> runner = app::make_pipeline(cfg, app::RunFiles{}, pc);
+  std::unique_ptr<pipeline::RealtimeRunner> runner =
+      app::make_pipeline(cfg, shipped_run_files(), pc);
   runner->start();
   // Judged once the tracker has had a third of the recording to lock on.
   std::vector<std::pair<std::uint64_t, NeedleEstimate>> seen;

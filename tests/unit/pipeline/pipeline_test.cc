@@ -12,6 +12,7 @@
 #include "robot_io/dvrk_robot_io.h"
 #include "robot_io/sim_robot_io.h"
 #include "support/allocation_counter.h"
+#include "support/shipped_config.h"
 #include "vision/vision_config.h"
 
 #pragma GCC diagnostic push
@@ -35,6 +36,13 @@ constexpr bool kSlowSanitizer = false;
 
 namespace {
 
+/// The shipped files `run` loads by default.
+app::RunFiles shipped_run_files() {
+  app::RunFiles files;
+  files.config_dir = shipped_config_dir();
+  return files;
+}
+
 struct AllocationWindow {
   // Ticks [from, to) of the control thread are counted.
   std::atomic<std::uint64_t> from{1500}, to{0};
@@ -45,7 +53,9 @@ struct AllocationWindow {
 std::unique_ptr<pipeline::RealtimeRunner> make(AllocationWindow* window,
                                                const app::SystemConfig* config = nullptr) {
   const app::SystemConfig cfg =
-      config != nullptr ? *config : app::load_system_config(app::default_system_config_path());
+      config != nullptr
+          ? *config
+          : app::load_system_config(app::default_system_config_path(shipped_config_dir()));
   pipeline::PipelineConfig pc;
   // SCHED_FIFO when permitted (it falls back with a warning): a 1 kHz loop on a shared 2-core
   // machine otherwise misses the simulated dVRK's 30 ms watchdog now and then.
@@ -59,7 +69,7 @@ std::unique_ptr<pipeline::RealtimeRunner> make(AllocationWindow* window,
       }
     };
   }
-  return app::make_pipeline(cfg, app::RunFiles{}, pc);
+  return app::make_pipeline(cfg, shipped_run_files(), pc);
 }
 
 bool wait_until(pipeline::RealtimeRunner& r, const std::function<bool()>& ok,
@@ -206,8 +216,8 @@ TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend 
   // clock by a thread of the test (as firmware_sim does), and needlepick's dvrk backend bound to
   // the ports the emulation sends to.
   SimRobotIoConfig sim_cfg;
-  sim_cfg.config_file = default_firmware_sim_config_path();
-  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
+  sim_cfg.config_file = default_firmware_sim_config_path(shipped_config_dir());
+  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg, shipped_config_dir());
   REQUIRE(arm->configure().is_ok());
   REQUIRE(arm->activate().is_ok());
   const std::uint16_t arm_port = free_udp_port();
@@ -237,7 +247,8 @@ TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend 
     }
   });
 
-  app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  app::SystemConfig cfg =
+      app::load_system_config(app::default_system_config_path(shipped_config_dir()));
   cfg.robot_io.backend = "dvrk";
   cfg.robot_io.dvrk.arm_listen = "127.0.0.1:" + std::to_string(arm_port);
   cfg.robot_io.dvrk.system_listen = "127.0.0.1:" + std::to_string(system_port);
@@ -301,7 +312,8 @@ TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend 
 
 TEST_CASE("pipeline: enable and home without a system streamer are refused with what to do",
           "[pipeline][threaded][dvrk]") {
-  app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  app::SystemConfig cfg =
+      app::load_system_config(app::default_system_config_path(shipped_config_dir()));
   cfg.robot_io.backend = "dvrk";
   cfg.robot_io.dvrk.arm_listen = "127.0.0.1:" + std::to_string(free_udp_port());
   cfg.robot_io.dvrk.system_listen.clear();
@@ -363,11 +375,12 @@ TEST_CASE("pipeline: a refused servo command or a failed write faults the task a
   const bool refuse = GENERATE(true, false);
   INFO((refuse ? "servo_jp refused" : "write failing"));
   FaultyRobotIo* faulty = nullptr;
-  const app::SystemConfig cfg = app::load_system_config(app::default_system_config_path());
+  const app::SystemConfig cfg =
+      app::load_system_config(app::default_system_config_path(shipped_config_dir()));
   pipeline::PipelineConfig pc;
   pc.control_realtime.fifo_priority = 50;
   std::unique_ptr<pipeline::RealtimeRunner> runner =
-      app::make_pipeline(cfg, app::RunFiles{}, pc, {}, [&](std::unique_ptr<RobotIo> inner) {
+      app::make_pipeline(cfg, shipped_run_files(), pc, {}, [&](std::unique_ptr<RobotIo> inner) {
         auto f = std::make_unique<FaultyRobotIo>(std::move(inner));
         faulty = f.get();
         return f;

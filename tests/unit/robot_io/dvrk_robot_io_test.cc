@@ -12,6 +12,7 @@
 
 #include "control/joint_controller.h"
 #include "kinematics/psm_model.h"
+#include "support/shipped_config.h"
 #include "udp_test_peer.h"
 
 namespace needlepick {
@@ -179,7 +180,7 @@ TEST_CASE("dvrk: the first command is within one servo step of the measured join
   Fixture f;
   f.stream_all(1.0);
   REQUIRE(f.client.read(f.now).is_ok());
-  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   control::JointControlConfig jcfg;
   control::JointController joints(model, jcfg);
   control::JointTarget far;

@@ -11,6 +11,7 @@
 #include <numbers>
 
 #include "support/allocation_counter.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using firmware_sim::ArmPhase;
@@ -25,7 +26,7 @@ constexpr Duration kMs = std::chrono::milliseconds(1);
 std::unique_ptr<SimRobotIo> make_io(std::uint64_t seed = 1) {
   SimRobotIoConfig cfg;
   cfg.seed = seed;  // config_file empty: the shipped config/firmware_sim.json
-  auto io = make_sim_robot_io(cfg);
+  auto io = make_sim_robot_io(cfg, shipped_config_dir());
   REQUIRE(io->configure());
   REQUIRE(io->activate());
   return io;
@@ -81,7 +82,7 @@ JointPositions smooth_goal(const JointPositions& home, double t) {
 
 TEST_CASE("The sim backend's lifecycle and staleness", "[robot_io][sim]") {
   SimRobotIoConfig cfg;
-  auto io = make_sim_robot_io(cfg);
+  auto io = make_sim_robot_io(cfg, shipped_config_dir());
   CHECK(io->backend() == "sim");
   CHECK(io->state().stale);
   CHECK(io->read(Timestamp{0}).code() == StatusCode::kUnavailable);
@@ -321,7 +322,7 @@ TEST_CASE("A bad firmware_sim file fails make_sim_robot_io naming the file and f
   SimRobotIoConfig cfg;
   cfg.config_file = file;
   try {
-    make_sim_robot_io(cfg);
+    make_sim_robot_io(cfg, shipped_config_dir());
     FAIL("no error");
   } catch (const ConfigError& e) {
     CHECK(e.file() == file.string());
@@ -333,7 +334,7 @@ TEST_CASE("A bad firmware_sim file fails make_sim_robot_io naming the file and f
                "judge": {"max_event": 3}})";
   }
   try {
-    make_sim_robot_io(cfg);
+    make_sim_robot_io(cfg, shipped_config_dir());
     FAIL("no error");
   } catch (const ConfigError& e) {
     CHECK(e.field() == "/judge/max_event");

@@ -18,6 +18,7 @@
 #include "robot_io/crtk_json.h"
 #include "robot_io/dvrk_robot_io.h"
 #include "robot_io/sim_robot_io.h"
+#include "support/shipped_config.h"
 #include "udp_test_peer.h"
 
 namespace needlepick {
@@ -102,9 +103,9 @@ class FakeArm final : public RobotIo {
 // The simulated arm of firmware_sim, configured and active, DISABLED.
 std::unique_ptr<SimRobotIo> active_sim_arm(std::uint64_t seed = 1) {
   SimRobotIoConfig sim_cfg;
-  sim_cfg.config_file = default_firmware_sim_config_path();
+  sim_cfg.config_file = default_firmware_sim_config_path(shipped_config_dir());
   sim_cfg.seed = seed;
-  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg);
+  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg, shipped_config_dir());
   REQUIRE(arm->configure().is_ok());
   REQUIRE(arm->activate().is_ok());
   return arm;

@@ -6,6 +6,7 @@
 
 #include "server/rpc.h"
 #include "server/telemetry_json.h"
+#include "support/shipped_config.h"
 
 using namespace needlepick;
 using namespace needlepick::server;
@@ -109,7 +110,7 @@ TEST_CASE("base64 matches RFC 4648 test vectors", "[server]") {
 }
 
 TEST_CASE("status JSON carries the contract's fields", "[server]") {
-  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path()));
+  const PsmModel model(load_psm_kinematics(default_psm_kinematics_path(shipped_config_dir())));
   const NeedleModel needle;
   TelemetryContext c;
   c.model = &model;

@@ -5,6 +5,7 @@
 #include <random>
 #include <vector>
 
+#include "support/shipped_config.h"
 #include "vision/vision_config.h"
 
 namespace needlepick::test {
@@ -136,7 +137,7 @@ void render_eye(const StereoRig& rig, Eye eye, const NeedleModel& model, const P
 }  // namespace
 
 StereoRig load_test_rig() {
-  return StereoRig::load(default_stereo_calibration_path(), cv::Size(640, 480));
+  return StereoRig::load(default_stereo_calibration_path(shipped_config_dir()), cv::Size(640, 480));
 }
 
 void render_scene(const StereoRig& rig, const NeedleModel& model, const Pose& X_EN,

@@ -10,6 +10,7 @@
 #include "firmware_sim/scene.h"
 #include "firmware_sim/scene_config.h"
 #include "firmware_sim/stereo_renderer.h"
+#include "support/shipped_config.h"
 #include "unit/firmware_sim/render_test_support.h"
 
 using namespace needlepick;
@@ -33,7 +34,8 @@ ToolMarkerConfig band_config() {
 // blur, and the true camera of sim_endoscope.yaml, which the observer also uses (the test is of
 // the observer, not of calibration errors).
 struct Bench {
-  SyntheticSourceConfig source = load_synthetic_source_config(default_renderer_config_path());
+  SyntheticSourceConfig source = load_synthetic_source_config(
+      default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
   Scene scene{still_config(), 1};
   StereoRig rig = StereoRig::load(source.camera_calibration);
   Triangulator triangulator{rig};
@@ -42,7 +44,7 @@ struct Bench {
   RenderTruth truth;
 
   static SceneConfig still_config() {
-    SceneConfig c = load_scene_config(default_scene_config_path());
+    SceneConfig c = load_scene_config(default_scene_config_path(shipped_config_dir()));
     c.assistant.script = MotionScript::kHold;
     c.assistant.tremor.enabled = false;
     return c;

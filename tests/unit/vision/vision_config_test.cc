@@ -1,6 +1,7 @@
 #include <catch2/catch.hpp>
 
 #include "core/config.h"
+#include "support/shipped_config.h"
 #include "vision/vision_config.h"
 
 namespace needlepick {
@@ -19,7 +20,7 @@ std::string error_field(const nlohmann::json& doc) {
 
 TEST_CASE("the shipped vision config loads and equals the documented defaults",
           "[vision][config]") {
-  const VisionConfig shipped = load_vision_config(default_vision_config_path());
+  const VisionConfig shipped = load_vision_config(default_vision_config_path(shipped_config_dir()));
   nlohmann::json a = to_json(shipped);
   nlohmann::json b = to_json(VisionConfig{});
   CHECK(a == b);
