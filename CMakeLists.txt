@@ -38,6 +38,18 @@ endif()
 include(cmake/warnings.cmake)
 include(cmake/sanitizers.cmake)
 
+# The binaries name no path of the build machine (an installation is relocatable and the build
+# reproducible): __FILE__ in assertion messages (OpenCV's CV_Assert) and the debug information
+# name the sources relative to the checkout, src/vision/triangulator.cc (the build tree as
+# build/...). A debugger finds them when started in the checkout (gdb: `directory CHECKOUT`).
+# ccache still shares its cache between checkouts (measured with ccache 4.7: a second checkout
+# at another path hits).
+add_compile_options(-ffile-prefix-map=${CMAKE_SOURCE_DIR}/=)
+cmake_path(IS_PREFIX CMAKE_SOURCE_DIR "${CMAKE_BINARY_DIR}" NORMALIZE NEEDLEPICK_BINARY_IN_SOURCE)
+if(NOT NEEDLEPICK_BINARY_IN_SOURCE)
+  add_compile_options(-ffile-prefix-map=${CMAKE_BINARY_DIR}/=)
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
@@ -85,6 +97,7 @@ add_subdirectory(src/evaluation)
 add_subdirectory(src/pipeline)
 add_subdirectory(src/server)
 add_subdirectory(src/app)
+include(cmake/install.cmake)
 
 if(NEEDLEPICK_BUILD_TESTS)
   # `scripts/run` installs only what builds the executables (scripts/setup --build-only); the

@@ -87,3 +87,13 @@ add_test(NAME video_run_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/video_run_test.py
     --binary $<TARGET_FILE:needlepick> --config-dir ${NEEDLEPICK_CONFIG_DIR})
 set_tests_properties(video_run_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
+
+# A relocatable installation: `cmake --install` into a temporary prefix, moved elsewhere, its
+# `needlepick run --check`, `run` (the page, every file it loads, /api/status, SIGTERM) and
+# firmware_sim run from there with the source tree hidden (a mount namespace, where allowed);
+# no build-machine path in the binaries; a binary without its share/ refuses naming where it
+# looked; NEEDLEPICK_DATA_DIR. Real time (`run`), so alone.
+add_test(NAME install_test
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/install_test.py
+    --cmake ${CMAKE_COMMAND} --build-dir ${CMAKE_BINARY_DIR} --source-dir ${CMAKE_SOURCE_DIR})
+set_tests_properties(install_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)
