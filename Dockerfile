@@ -36,15 +36,16 @@ RUN dpkg-query -W -f='${Package}\n' > /base-packages \
     && scripts/setup --build-only
 COPY . .
 # The code the whole test suite runs on in CI (scripts/build: -O2, assertions off, warnings as
-# errors), only the two executables. Then the shared libraries they load that the base image
-# lacks, and their packages' copyright files (scripts/runtime-libs; the sizes go to
+# errors), only the two executables, installed (stripped) into /opt/needlepick: bin/ and
+# share/needlepick/{config,web} (README "Install"). Then the shared libraries they load that the
+# base image lacks, and their packages' copyright files (scripts/runtime-libs; the sizes go to
 # build/runtime/packages).
 RUN NEEDLEPICK_TARGETS="needlepick firmware_sim" scripts/build \
       -DNEEDLEPICK_BUILD_TESTS=OFF -DNEEDLEPICK_BUILD_PERF=OFF \
-    && strip build/bin/needlepick build/bin/firmware_sim \
+    && cmake --install build --prefix /opt/needlepick --strip \
     && mkdir -p build/runtime \
     && scripts/runtime-libs --base-packages /base-packages --out build/runtime \
-         build/bin/needlepick build/bin/firmware_sim > build/runtime/packages
+         /opt/needlepick/bin/needlepick /opt/needlepick/bin/firmware_sim > build/runtime/packages
 
 FROM debian:bookworm AS runtime
 # Libraries, not packages: apt would add their Depends too (for OpenCV's contrib and codec
@@ -53,15 +54,11 @@ FROM debian:bookworm AS runtime
 COPY --from=build /src/build/runtime/lib /usr/local/lib/needlepick
 COPY --from=build /src/build/runtime/doc /usr/share/doc
 COPY --from=build /src/build/runtime/packages /usr/share/doc/needlepick/runtime-packages
-# The binaries find config/ and web/ at the source path they were built with (/src).
-COPY --from=build /src/build/bin/needlepick /src/build/bin/firmware_sim /src/build/bin/
-COPY --from=build /src/config /src/config
-COPY --from=build /src/web/index.html /src/web/app.js /src/web/style.css /src/web/foxglove_layout.json \
-     /src/web/
-COPY --from=build /src/web/node_modules/three /src/web/node_modules/three
-COPY --from=build /src/web/node_modules/uplot /src/web/node_modules/uplot
+# The installation: the binaries find config/ and web/ in ../share/needlepick beside themselves.
+COPY --from=build /opt/needlepick /opt/needlepick
+ENV PATH=/opt/needlepick/bin:$PATH
 RUN echo /usr/local/lib/needlepick > /etc/ld.so.conf.d/needlepick.conf && ldconfig \
-    && if ldd /src/build/bin/needlepick /src/build/bin/firmware_sim | grep 'not found'; then \
+    && if ldd /opt/needlepick/bin/needlepick /opt/needlepick/bin/firmware_sim | grep 'not found'; then \
          exit 1; \
        fi \
     && useradd --system --create-home --home-dir /home/needlepick --shell /usr/sbin/nologin \
@@ -78,8 +75,8 @@ WORKDIR /home/needlepick
 ENV NEEDLEPICK_LISTEN=0.0.0.0:8080
 EXPOSE 8080
 HEALTHCHECK --interval=5s --timeout=3s --start-period=60s --retries=3 \
-  CMD ["/src/build/bin/needlepick", "health"]
-ENTRYPOINT ["/src/build/bin/needlepick"]
+  CMD ["/opt/needlepick/bin/needlepick", "health"]
+ENTRYPOINT ["/opt/needlepick/bin/needlepick"]
 CMD ["run"]
 
 # `docker build --target test .` runs the README's test command headless (chromium included) on
