@@ -38,15 +38,35 @@ endif()
 include(cmake/warnings.cmake)
 include(cmake/sanitizers.cmake)
 
+# The binaries name no path of the build machine (an installation is relocatable and the build
+# reproducible): __FILE__ in assertion messages (OpenCV's CV_Assert) and the debug information
+# name the sources relative to the checkout, src/vision/triangulator.cc (the build tree as
+# build/...). A debugger finds them when started in the checkout (gdb: `directory CHECKOUT`).
+# ccache still shares its cache between checkouts (measured with ccache 4.7: a second checkout
+# at another path hits).
+add_compile_options(-ffile-prefix-map=${CMAKE_SOURCE_DIR}/=)
+cmake_path(IS_PREFIX CMAKE_SOURCE_DIR "${CMAKE_BINARY_DIR}" NORMALIZE NEEDLEPICK_BINARY_IN_SOURCE)
+if(NOT NEEDLEPICK_BINARY_IN_SOURCE)
+  add_compile_options(-ffile-prefix-map=${CMAKE_BINARY_DIR}/=)
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
 # Boost.Asio/Beast are header-only; GLOBAL so every directory sees Boost::headers.
 find_package(Boost 1.81 REQUIRED GLOBAL)
 
-# Where the shipped configuration lives, so that binaries find their defaults when run from any
-# directory of a source checkout.
+# The checkout's configuration, read by the tests as test data. The executables compile in no
+# path: they find config/ and web/ at run time in ../share/needlepick beside themselves, or in
+# $NEEDLEPICK_DATA_DIR (src/app/data_paths.h). The build tree has that layout too:
+# build/share/needlepick/{config,web} link to the checkout's, so build/bin/needlepick (and the
+# tests in build/tests) read the checkout's files, edits included.
 set(NEEDLEPICK_CONFIG_DIR "${CMAKE_SOURCE_DIR}/config")
+file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/share/needlepick)
+foreach(part config web)
+  file(CREATE_LINK ${CMAKE_SOURCE_DIR}/${part} ${CMAKE_BINARY_DIR}/share/needlepick/${part}
+    SYMBOLIC)
+endforeach()
 
 if(NEEDLEPICK_FUZZ)
   # The libFuzzer build (docs/fuzzing.md): the core library and the parsers under test,
@@ -77,6 +97,7 @@ add_subdirectory(src/evaluation)
 add_subdirectory(src/pipeline)
 add_subdirectory(src/server)
 add_subdirectory(src/app)
+include(cmake/install.cmake)
 
 if(NEEDLEPICK_BUILD_TESTS)
   # `scripts/run` installs only what builds the executables (scripts/setup --build-only); the
