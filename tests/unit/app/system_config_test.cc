@@ -98,11 +98,11 @@ TEST_CASE("system config: the camera section", "[app][config]") {
     CHECK(c.file == kPath.parent_path() / "system.sim.json");
     CHECK(c.speed == "recorded");
     doc["camera"] = {{"source", "mcap"},
-                     {"file", default_system_config_path().string()},
+                     {"file", default_system_config_path(shipped_config_dir()).string()},
                      {"speed", "full"},
                      {"max_skew_s", 0.05}};
     const CameraConfig full = parse_system_config(doc, kPath).camera;
-    CHECK(full.file == default_system_config_path());
+    CHECK(full.file == default_system_config_path(shipped_config_dir()));
     CHECK(full.speed == "full");
     CHECK(full.max_skew_s == 0.05);
   }
