@@ -114,7 +114,13 @@ set_tests_properties(mcap_replay_test PROPERTIES TIMEOUT 300 LABELS integration 
 # firmware_sim run from there with the source tree hidden (a mount namespace, where allowed);
 # no build-machine path in the binaries; a binary without its share/ refuses naming where it
 # looked; NEEDLEPICK_DATA_DIR. Real time (`run`), so alone.
+# A sanitizer build (tests only, never installed) keeps source paths in its instrumentation.
+set(NEEDLEPICK_INSTALL_TEST_SANITIZED "")
+if(NEEDLEPICK_SANITIZE)
+  set(NEEDLEPICK_INSTALL_TEST_SANITIZED --sanitized)
+endif()
 add_test(NAME install_test
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/install_test.py
-    --cmake ${CMAKE_COMMAND} --build-dir ${CMAKE_BINARY_DIR} --source-dir ${CMAKE_SOURCE_DIR})
+    --cmake ${CMAKE_COMMAND} --build-dir ${CMAKE_BINARY_DIR} --source-dir ${CMAKE_SOURCE_DIR}
+    ${NEEDLEPICK_INSTALL_TEST_SANITIZED})
 set_tests_properties(install_test PROPERTIES TIMEOUT 300 LABELS integration RUN_SERIAL TRUE)

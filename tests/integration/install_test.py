@@ -180,6 +180,9 @@ def main() -> int:
     ap.add_argument("--cmake", required=True)
     ap.add_argument("--build-dir", required=True, type=pathlib.Path)
     ap.add_argument("--source-dir", required=True, type=pathlib.Path)
+    ap.add_argument("--sanitized", action="store_true",
+                    help="a sanitizer build: its instrumentation keeps source paths (such a build "
+                         "is for tests and never installed), so no_paths is not checked")
     a = ap.parse_args()
     source_dir = a.source_dir.resolve()
     build_dir = a.build_dir.resolve()
@@ -243,6 +246,8 @@ def main() -> int:
             return f"{len(installed)} config files"
 
         def no_paths() -> str:
+            if a.sanitized:
+                return "not checked: a sanitizer build (its instrumentation names the sources)"
             needles = {str(source_dir), str(build_dir), str(a.source_dir.absolute()),
                        str(a.build_dir.absolute())}
             counts = {}
