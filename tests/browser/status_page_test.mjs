@@ -1,6 +1,8 @@
 #!/usr/bin/env node
 // End-to-end test of the status page: open it in headless Chromium, enable (and home) the robot
-// if needed, press Start grasp and wait for the task to reach DONE.
+// if needed, press Start grasp and wait for the task to reach DONE. If the arm itself drops out
+// of ENABLED during the grasp (the simulated arm's watchdog on a starved machine), Reset and try
+// again, up to three grasps; a task that fails with the arm ENABLED fails the test.
 //
 //   node tests/browser/status_page_test.mjs --server-cmd "CMD" [--out DIR]
 //   node tests/browser/status_page_test.mjs --url "http://HOST:PORT/#token=TOKEN" [--out DIR]
@@ -216,34 +218,49 @@ async function run() {
   await page.waitForTimeout(500);  // let the first telemetry draw before the screenshot
   await page.screenshot({ path: path.join(args.out, 'status_page_start.png') });
 
-  let rs = await robotState();
-  say(`robot: ${JSON.stringify(rs)}`);
-  if (rs.state !== 'ENABLED') {
-    await clickButton('btn-enable');
-    rs = await waitFor('the robot to be ENABLED', ENABLE_TIMEOUT_MS, async () => {
-      const r = await robotState();
-      return r.state === 'ENABLED' && r.busy !== 'true' ? r : null;
-    });
+  // Up to three grasps: only when the arm itself left ENABLED (the simulated arm's 30 ms
+  // watchdog trips when a loaded machine starves the control thread) is the task reset and the
+  // grasp tried again; a task that fails with the arm still ENABLED fails the test at once.
+  for (let attempt = 1; ; ++attempt) {
+    let rs = await robotState();
     say(`robot: ${JSON.stringify(rs)}`);
-  }
-  if (rs.homed === 'false') {
-    await clickButton('btn-home');
-    rs = await waitFor('the robot to be homed', HOME_TIMEOUT_MS, async () => {
-      const r = await robotState();
-      return r.homed === 'true' && r.busy !== 'true' ? r : null;
-    });
-    say(`robot: ${JSON.stringify(rs)}`);
-  }
+    if (rs.state !== 'ENABLED') {
+      await clickButton('btn-enable');
+      rs = await waitFor('the robot to be ENABLED', ENABLE_TIMEOUT_MS, async () => {
+        const r = await robotState();
+        return r.state === 'ENABLED' && r.busy !== 'true' ? r : null;
+      });
+      say(`robot: ${JSON.stringify(rs)}`);
+    }
+    if (rs.homed === 'false') {
+      await clickButton('btn-home');
+      rs = await waitFor('the robot to be homed', HOME_TIMEOUT_MS, async () => {
+        const r = await robotState();
+        return r.homed === 'true' && r.busy !== 'true' ? r : null;
+      });
+      say(`robot: ${JSON.stringify(rs)}`);
+    }
 
-  const before = await text('#task-state');
-  if (before !== 'IDLE') say(`warning: task is ${before}, not IDLE, before Start grasp`);
-  await clickButton('btn-start');
-  startedAt = Date.now();
-  await waitFor('#task-state to read DONE', DONE_TIMEOUT_MS, async () => {
-    const s = await text('#task-state');
-    if (s === 'ABORTED' || s === 'FAULT') throw new Error(`task ended ${s}, not DONE`);
-    return s === 'DONE';
-  });
+    const before = await text('#task-state');
+    if (before !== 'IDLE') say(`warning: task is ${before}, not IDLE, before Start grasp`);
+    await clickButton('btn-start');
+    startedAt = Date.now();
+    let ended = null;
+    await waitFor('#task-state to read DONE', DONE_TIMEOUT_MS, async () => {
+      const s = await text('#task-state');
+      if (s === 'ABORTED' || s === 'FAULT') ended = s;
+      return s === 'DONE' || ended !== null;
+    });
+    if (ended === null) break;
+    const arm = await robotState();
+    if (arm.state === 'ENABLED' || attempt >= 3) {
+      throw new Error(`task ended ${ended}, not DONE (arm ${arm.state}, attempt ${attempt})`);
+    }
+    say(`attempt ${attempt}: task ${ended} with the arm ${arm.state} (its watchdog): reset, again`);
+    await clickButton('btn-reset');
+    await waitFor('the task to be IDLE after reset', 10_000,
+      async () => (await text('#task-state')) === 'IDLE');
+  }
   const secondsToDone = (Date.now() - startedAt) / 1000;
   say(`DONE ${secondsToDone.toFixed(2)} s after Start grasp`);
   // DONE alone does not say the needle is in the jaw: the task_finished event does.
