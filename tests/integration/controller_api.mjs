@@ -1,8 +1,30 @@
 // What the node integration tests share: progress lines and collected failures, JSON-RPC over
-// POST /api/rpc with the token, and
+// POST /api/rpc with the token, a child process read line by line, and
 // bringing the simulated arm back to ENABLED and homed when it is found otherwise (its 30 ms
 // watchdog trips when the process is descheduled on a loaded machine: the same recovery as
 // api_protocol_test.py's ensure_ready, through the API a user has).
+
+import { spawn } from 'node:child_process';
+
+/// Starts `binary argv…` with its stdout collected line by line and its stderr as text: {child,
+/// lines, stderr(), exited (a promise of {code, signal})}.
+export function spawnLines(binary, argv) {
+  const child = spawn(binary, argv, { stdio: ['ignore', 'pipe', 'pipe'] });
+  const lines = [];
+  let err = '';
+  let buf = '';
+  child.stdout.on('data', (d) => {
+    buf += d.toString();
+    let nl;
+    while ((nl = buf.indexOf('\n')) >= 0) {
+      lines.push(buf.slice(0, nl));
+      buf = buf.slice(nl + 1);
+    }
+  });
+  child.stderr.on('data', (d) => { err += d.toString(); });
+  const exited = new Promise((resolve) => child.on('exit', (code, signal) => resolve({ code, signal })));
+  return { child, lines, stderr: () => err, exited };
+}
 
 /// `say(msg)` prints a line stamped with the seconds since the test started; `expect(ok, what)`
 /// records `what` as a failure unless `ok`, and returns `ok`; `failures` holds them.

@@ -9,11 +9,11 @@
 //   node tests/integration/mcap_record_test.mjs --binary PATH/needlepick --out DIR
 // Exit 0 on success, 1 on failure, 2 on bad usage.
 
-import { spawn, spawnSync } from 'node:child_process';
+import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { checker, ensureReady, rpc } from './controller_api.mjs';
+import { checker, ensureReady, rpc, spawnLines } from './controller_api.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const READER = path.join(here, 'mcap_reader_check.mjs');
@@ -40,23 +40,7 @@ if (!args.binary || !args.out) {
 }
 fs.mkdirSync(args.out, { recursive: true });
 
-function run(argv) {
-  const child = spawn(args.binary, argv, { stdio: ['ignore', 'pipe', 'pipe'] });
-  const lines = [];
-  let err = '';
-  let buf = '';
-  child.stdout.on('data', (d) => {
-    buf += d.toString();
-    let nl;
-    while ((nl = buf.indexOf('\n')) >= 0) {
-      lines.push(buf.slice(0, nl));
-      buf = buf.slice(nl + 1);
-    }
-  });
-  child.stderr.on('data', (d) => { err += d.toString(); });
-  const exited = new Promise((resolve) => child.on('exit', (code, signal) => resolve({ code, signal })));
-  return { child, lines, stderr: () => err, exited };
-}
+const run = (argv) => spawnLines(args.binary, argv);
 
 async function waitFor(pred, ms, what) {
   const end = Date.now() + ms;

@@ -13,10 +13,10 @@
 //   node tests/integration/mcap_replay_test.mjs --binary PATH/needlepick --config-dir config --out DIR
 // Exit 0 on success, 1 on failure, 2 on bad usage.
 
-import { spawn, spawnSync } from 'node:child_process';
+import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
-import { checker, status } from './controller_api.mjs';
+import { checker, status, spawnLines } from './controller_api.mjs';
 
 const URL_LINE_TIMEOUT_MS = 30_000;
 const EXIT_TIMEOUT_MS = 15_000;
@@ -43,23 +43,7 @@ fs.mkdirSync(args.out, { recursive: true });
 const parse = (line) => { try { return JSON.parse(line); } catch (_) { return null; } };
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
-function start(argv) {
-  const child = spawn(args.binary, argv, { stdio: ['ignore', 'pipe', 'pipe'] });
-  const lines = [];
-  let err = '';
-  let buf = '';
-  child.stdout.on('data', (d) => {
-    buf += d.toString();
-    let nl;
-    while ((nl = buf.indexOf('\n')) >= 0) {
-      lines.push(buf.slice(0, nl));
-      buf = buf.slice(nl + 1);
-    }
-  });
-  child.stderr.on('data', (d) => { err += d.toString(); });
-  const exited = new Promise((resolve) => child.on('exit', (code, signal) => resolve({ code, signal })));
-  return { child, lines, stderr: () => err, exited };
-}
+const start = (argv) => spawnLines(args.binary, argv);
 
 async function urlOf(p) {
   const end = Date.now() + URL_LINE_TIMEOUT_MS;

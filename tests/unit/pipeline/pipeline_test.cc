@@ -83,6 +83,17 @@ bool wait_until(pipeline::RealtimeRunner& r, const std::function<bool()>& ok,
   return ok();
 }
 
+/// The arm fresh, ENABLED, homed and still (the bring-up done).
+bool wait_ready(pipeline::RealtimeRunner& r) {
+  return wait_until(
+      r,
+      [&] {
+        const pipeline::RobotSnapshot& s = r.robot();
+        return !s.stale && s.state == OperatingState::kEnabled && s.is_homed && !s.is_busy;
+      },
+      20s);
+}
+
 }  // namespace
 
 TEST_CASE("pipeline: a real-time grasp with the simulated dVRK, commands and events",
@@ -92,13 +103,7 @@ TEST_CASE("pipeline: a real-time grasp with the simulated dVRK, commands and eve
   window.to = 3500;
   std::unique_ptr<pipeline::RealtimeRunner> runner = make(&window);
   runner->start();
-  REQUIRE(wait_until(
-      *runner,
-      [&] {
-        const pipeline::RobotSnapshot& s = runner->robot();
-        return !s.stale && s.state == OperatingState::kEnabled && s.is_homed && !s.is_busy;
-      },
-      20s));
+  REQUIRE(wait_ready(*runner));
 
   // A command refused in the current state gets a reply naming it.
   REQUIRE(runner->post({1, pipeline::CommandKind::kReset}));
@@ -167,13 +172,7 @@ TEST_CASE("pipeline: a real-time grasp with the simulated dVRK, commands and eve
 TEST_CASE("pipeline: abort holds, and stop without a grasp is clean", "[pipeline][threaded]") {
   std::unique_ptr<pipeline::RealtimeRunner> runner = make(nullptr);
   runner->start();
-  REQUIRE(wait_until(
-      *runner,
-      [&] {
-        const pipeline::RobotSnapshot& s = runner->robot();
-        return !s.stale && s.state == OperatingState::kEnabled && s.is_homed && !s.is_busy;
-      },
-      20s));
+  REQUIRE(wait_ready(*runner));
   REQUIRE(runner->post({1, pipeline::CommandKind::kStartGrasp}));
   std::this_thread::sleep_for(500ms);
   REQUIRE(runner->post({2, pipeline::CommandKind::kAbort}));
@@ -387,13 +386,7 @@ TEST_CASE("pipeline: a refused servo command or a failed write faults the task a
       });
   REQUIRE(faulty != nullptr);
   (void)runner->start();
-  REQUIRE(wait_until(
-      *runner,
-      [&] {
-        const pipeline::RobotSnapshot& s = runner->robot();
-        return !s.stale && s.state == OperatingState::kEnabled && s.is_homed && !s.is_busy;
-      },
-      20s));
+  REQUIRE(wait_ready(*runner));
   REQUIRE(runner->post({1, pipeline::CommandKind::kStartGrasp}));
   REQUIRE(wait_until(
       *runner, [&] { return runner->task().telemetry.state != control::TaskState::kIdle; }, 5s));

@@ -17,38 +17,15 @@
 #include <vector>
 
 #include "record/mcap_writer.h"
+#include "support/temp_dir.h"
 
 using namespace needlepick;
 using namespace needlepick::record;
 
+using needlepick::testing::read_bytes;
+using needlepick::testing::TempDir;
+
 namespace {
-
-class TempDir {
- public:
-  TempDir() {
-    static int counter = 0;
-    path_ = std::filesystem::temp_directory_path() /
-            ("needlepick_mcap_reader_test_" + std::to_string(::getpid()) + "_" +
-             std::to_string(counter++));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
-
- private:
-  std::filesystem::path path_;
-};
-
-std::string read_bytes(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  REQUIRE(in.good());
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
 
 struct Written {
   std::uint16_t channel;
@@ -197,7 +174,7 @@ std::string file_of(const std::string& data, bool data_end = true) {
 }  // namespace
 
 TEST_CASE("mcap reader reads back what the writer wrote, through its summary", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_reader_test");
   const auto path = dir / "a.mcap";
   const std::vector<Written> written = write_recording(path);
   Result<std::unique_ptr<McapReader>> opened = McapReader::open(path);
@@ -248,7 +225,7 @@ TEST_CASE("mcap reader reads back what the writer wrote, through its summary", "
 }
 
 TEST_CASE("mcap reader reads a recording that stopped without its summary", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_reader_test");
   const auto path = dir / "a.mcap";
   const std::vector<Written> written = write_recording(path);
   const std::string bytes = read_bytes(path);
@@ -287,7 +264,7 @@ TEST_CASE("mcap reader reads a recording that stopped without its summary", "[re
 }
 
 TEST_CASE("mcap reader refuses damaged files, naming what and where", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_reader_test");
   const auto path = dir / "a.mcap";
   (void)write_recording(path);
   const std::string bytes = read_bytes(path);

@@ -3,6 +3,7 @@
 // writer promises (magic, record walk, section order, offsets, lengths, CRCs against zlib), and
 // then by an independent one, npm @mcap/core (tests/integration/mcap_reader_check.mjs).
 #include "record/mcap_writer.h"
+#include "support/temp_dir.h"
 
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -25,40 +26,15 @@
 using namespace needlepick;
 using namespace needlepick::record;
 
+using needlepick::testing::read_bytes;
+using needlepick::testing::TempDir;
+
 namespace {
 
 constexpr std::string_view kMagic{"\x89MCAP0\r\n", 8};
 constexpr std::uint8_t kHeader = 0x01, kFooter = 0x02, kSchema = 0x03, kChannel = 0x04,
                        kMessage = 0x05, kChunk = 0x06, kMessageIndex = 0x07, kChunkIndex = 0x08,
                        kStatistics = 0x0B, kSummaryOffset = 0x0E, kDataEnd = 0x0F;
-
-// A fresh directory under the system's temporary directory, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    static int counter = 0;
-    path_ = std::filesystem::temp_directory_path() /
-            ("needlepick_mcap_writer_test_" + std::to_string(::getpid()) + "_" +
-             std::to_string(counter++));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
-
- private:
-  std::filesystem::path path_;
-};
-
-std::string read_bytes(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  REQUIRE(in.good());
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
 
 std::uint32_t zlib_crc(std::string_view bytes) {
   return static_cast<std::uint32_t>(
@@ -550,7 +526,7 @@ bool contains(const std::string& text, std::string_view part) {
 }  // namespace
 
 TEST_CASE("mcap writer: a small file parses back byte by byte", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "small.mcap";
   McapWriter writer;
   CHECK_FALSE(writer.is_open());
@@ -614,7 +590,7 @@ TEST_CASE("mcap writer: a small file parses back byte by byte", "[record][mcap]"
 }
 
 TEST_CASE("mcap writer: small chunks split the messages over several chunks", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "chunks.mcap";
   McapWriterOptions options;
   options.chunk_size_bytes = 300;
@@ -665,7 +641,7 @@ TEST_CASE("mcap writer: small chunks split the messages over several chunks", "[
 }
 
 TEST_CASE("mcap writer: a file without messages is valid", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   SECTION("nothing at all") {
     McapWriter writer;
     REQUIRE(writer.open(dir / "empty.mcap"));
@@ -694,7 +670,7 @@ TEST_CASE("mcap writer: a file without messages is valid", "[record][mcap]") {
 }
 
 TEST_CASE("mcap writer: an unwritable path is an error naming it", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "no_such_dir" / "x.mcap";
   McapWriter writer;
   const Status status = writer.open(path);
@@ -723,7 +699,7 @@ TEST_CASE("mcap writer: a full disk at open is an error naming the file", "[reco
 }
 
 TEST_CASE("mcap writer: a failed write fails the writer for good", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "limited.mcap";
   McapWriterOptions options;
   options.chunk_size_bytes = 16 * 1024;
@@ -756,7 +732,7 @@ TEST_CASE("mcap writer: a failed write fails the writer for good", "[record][mca
 }
 
 TEST_CASE("mcap writer: misuse is reported and leaves the writer usable", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "misuse.mcap";
   McapWriter writer;
   CHECK(writer.close());  // never opened: nothing to do
@@ -798,7 +774,7 @@ TEST_CASE("mcap writer: misuse is reported and leaves the writer usable", "[reco
 }
 
 TEST_CASE("mcap writer: the destructor finishes the file", "[record][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "destructor.mcap";
   {
     McapWriter writer;
@@ -821,7 +797,7 @@ TEST_CASE("mcap writer: npm @mcap/core reads the file (independent reader)", "[r
     WARN("no " << node << ": the independent reader check is skipped");
     return;
   }
-  TempDir dir;
+  TempDir dir("mcap_writer_test");
   const auto path = dir / "recording.mcap";
   McapWriterOptions options;
   options.chunk_size_bytes = 2048;

@@ -14,31 +14,14 @@
 #include <vector>
 
 #include "record/mcap_writer.h"
+#include "support/temp_dir.h"
 
 using namespace needlepick;
 
+using needlepick::testing::read_bytes;
+using needlepick::testing::TempDir;
+
 namespace {
-
-class TempDir {
- public:
-  TempDir() {
-    static int counter = 0;
-    path_ = std::filesystem::temp_directory_path() /
-            ("needlepick_mcap_source_test_" + std::to_string(::getpid()) + "_" +
-             std::to_string(counter++));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
-
- private:
-  std::filesystem::path path_;
-};
 
 std::string base64(const std::vector<unsigned char>& bytes) {
   static const char* const kAlphabet =
@@ -125,7 +108,7 @@ McapSourceOptions options_for(const std::filesystem::path& path) {
 
 TEST_CASE("mcap source pairs the eyes by log time and stamps them from the recording",
           "[vision][source][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_source_test");
   McapStereoSource source(options_for(write_recording(dir, frames(5))));
   CHECK(source.image_size() == cv::Size(32, 24));
   CHECK(source.left_images() == 5);
@@ -157,7 +140,7 @@ TEST_CASE("mcap source pairs the eyes by log time and stamps them from the recor
 
 TEST_CASE("mcap source refuses unpaired and out-of-sync images and counts them",
           "[vision][source][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_source_test");
   const std::uint64_t skewed = 50'000'000ULL;  // 50 ms: beyond the 20 ms tolerance
   const std::vector<Shot> shots = {{0, kT0, 0},
                                    {1, kT0, 0},             // pair 0
@@ -199,7 +182,7 @@ TEST_CASE("mcap source refuses unpaired and out-of-sync images and counts them",
 
 TEST_CASE("mcap source paces at the recording's frame spacing or as fast as it is read",
           "[vision][source][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_source_test");
   std::vector<Shot> shots = frames(6);
   // A pause of 2 s after the third frame: the median spacing is still 0.2 s.
   for (std::size_t i = 6; i < shots.size(); ++i) shots[i].t_ns += 2'000'000'000ULL;
@@ -225,7 +208,7 @@ TEST_CASE("mcap source paces at the recording's frame spacing or as fast as it i
 }
 
 TEST_CASE("mcap source names what is wrong with a recording", "[vision][source][mcap]") {
-  TempDir dir;
+  TempDir dir("mcap_source_test");
   SECTION("no such file") {
     CHECK_THROWS_WITH(McapStereoSource(options_for(dir / "none.mcap")),
                       Catch::Contains("none.mcap"));
