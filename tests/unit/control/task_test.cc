@@ -1,4 +1,4 @@
-// Joint stage, grasp planner, task state machine and task config.
+// Grasp planner, task state machine and task config.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>
@@ -6,7 +6,6 @@
 #include <limits>
 
 #include "control/grasp_planner.h"
-#include "control/joint_controller.h"
 #include "control/task_config.h"
 #include "control/task_controller.h"
 #include "control_test_support.h"
@@ -64,145 +63,6 @@ PerceptionOutput tracked_needle(const Pose& X_EN, Timestamp stamp) {
 }
 
 }  // namespace
-
-TEST_CASE("joint stage: a setpoint_js never received is not servoed to, the measured joints are",
-          "[control][joint]") {
-  JointController jc(psm_model(), JointControlConfig{});
-  RecordingRobotIo io;
-  const Timestamp t = from_seconds(1.0);
-  RobotState s = ready_state(kStart, t);
-  s.setpoint_js = JointState{};  // never received: zeros, not valid
-  s.jaw_setpoint_js = JawState{};
-  s.jaw_measured_js.position_rad = 0.4;
-  const JointControlTick tick = jc.step(t, s, io);
-  CHECK(tick.mode == JointControlMode::kHolding);
-  REQUIRE(io.servo.size() == 1);
-  CHECK(io.servo.back() == kStart);
-  CHECK(tick.jaw_setpoint_rad == Approx(0.4));
-
-  // An invalid measured_js or a link problem: nothing is commanded at all.
-  JointController jc2(psm_model(), JointControlConfig{});
-  RecordingRobotIo io2;
-  s = ready_state(kStart, t);
-  s.measured_js.valid = false;
-  CHECK(jc2.step(t, s, io2).mode == JointControlMode::kIdle);
-  s = ready_state(kStart, t);
-  s.link_problem = "the arm streamer does not send setpoint_js";
-  CHECK(jc2.step(t, s, io2).mode == JointControlMode::kIdle);
-  CHECK(io2.servo.empty());
-}
-
-TEST_CASE("joint stage: idle when the robot is not ready, holds without a usable target",
-          "[control][joint]") {
-  JointController jc(psm_model(), JointControlConfig{});
-  RecordingRobotIo io;
-  Timestamp t{0};
-  RobotState s = ready_state(kStart, t);
-  s.stale = true;
-  CHECK(jc.step(t, s, io).mode == JointControlMode::kIdle);
-  CHECK(io.servo.empty());
-  s = ready_state(kStart, t);
-  s.operating_state.state = OperatingState::kFault;
-  CHECK(jc.step(t, s, io).mode == JointControlMode::kIdle);
-  CHECK(io.servo.empty());
-
-  s = ready_state(kStart, t);
-  JointControlTick tick = jc.step(t, s, io);
-  CHECK(tick.mode == JointControlMode::kHolding);
-  CHECK(tick.reason == "no_target");
-  REQUIRE(io.servo.size() == 1);
-  CHECK(io.servo.back() == kStart);  // holding repeats the measured setpoint
-
-  // NaN target: rejected, holds.
-  JointTarget bad;
-  bad.q = kStart;
-  bad.q[1] = std::numeric_limits<double>::quiet_NaN();
-  bad.stamp = t;
-  bad.reach_by = t;
-  bad.seq = 1;
-  jc.set_target(bad);
-  t += std::chrono::milliseconds(1);
-  tick = jc.step(t, s, io);
-  CHECK(tick.reason == "non_finite_target");
-  CHECK(io.servo.back().all_finite());
-  CHECK(io.servo.back() == kStart);
-
-  // Stale target: holds.
-  JointTarget old;
-  old.q = JointPositions{0.1, 0.0, 0.12, 0.0, 0.0, 0.0};
-  old.stamp = t - from_seconds(1.0);
-  old.reach_by = old.stamp;
-  old.seq = 2;
-  jc.set_target(old);
-  t += std::chrono::milliseconds(1);
-  tick = jc.step(t, s, io);
-  CHECK(tick.reason == "stale_target");
-  CHECK(io.servo.back() == kStart);
-}
-
-TEST_CASE("joint stage: a servo command the backend refuses is reported and counted",
-          "[control][joint]") {
-  JointController jc(psm_model(), JointControlConfig{});
-  RecordingRobotIo io;
-  const Timestamp t{0};
-  const RobotState s = ready_state(kStart, t);
-  JointControlTick tick = jc.step(t, s, io);
-  CHECK(tick.command.is_ok());
-  io.refuse_servo = true;
-  tick = jc.step(t + std::chrono::milliseconds(1), s, io);
-  CHECK_FALSE(tick.command.is_ok());
-  CHECK_THAT(tick.command.message(), Catch::Contains("not enabled"));
-  CHECK(jc.stats().command_errors == 1);
-  CHECK(tick.mode == JointControlMode::kHolding);  // it keeps repeating its setpoint
-}
-
-TEST_CASE("joint stage: interpolates to a fresh target within the velocity limits",
-          "[control][joint]") {
-  JointControlConfig c;
-  JointController jc(psm_model(), c);
-  RecordingRobotIo io;
-  Timestamp t{0};
-  const RobotState s = ready_state(kStart, t);
-  jc.step(t, s, io);
-  JointTarget target;
-  target.q = JointPositions{0.3, -0.2, 0.15, 0.5, 0.2, -0.2};
-  target.stamp = t;
-  target.reach_by = t + from_seconds(0.04);
-  target.seq = 1;
-  jc.set_target(target);
-  JointPositions previous = io.servo.back();
-  bool limited = false;
-  for (int k = 0; k < 1000; ++k) {
-    t += std::chrono::milliseconds(1);
-    target.stamp = t;  // the task keeps it fresh
-    jc.set_target(target);
-    const JointControlTick tick = jc.step(t, s, io);
-    REQUIRE(tick.mode == JointControlMode::kTracking);
-    limited = limited || tick.rate_limited;
-    for (int i = 0; i < kPsmJointCount; ++i) {
-      REQUIRE(std::abs(io.servo.back()[i] - previous[i]) <=
-              c.max_velocity[static_cast<std::size_t>(i)] * 0.001 + 1e-12);
-    }
-    previous = io.servo.back();
-  }
-  CHECK(limited);  // 0.3 rad in 40 ms is faster than 1.5 rad/s
-  CHECK((io.servo.back().vector() - target.q.vector()).norm() < 1e-9);
-  // A target outside the joint limits is clamped, never passed on.
-  JointTarget far = target;
-  far.q[0] = 3.0;
-  far.seq = 2;
-  far.stamp = t;
-  far.reach_by = t;
-  jc.set_target(far);
-  for (int k = 0; k < 3000; ++k) {
-    t += std::chrono::milliseconds(1);
-    far.stamp = t;
-    jc.set_target(far);
-    jc.step(t, s, io);
-  }
-  CHECK(psm_model().check_limits(io.servo.back()).is_ok());
-  CHECK(jc.stats().limit_clamps > 0);
-}
 
 TEST_CASE("grasp planner: jaw axis through the needle plane, 2/3 from the tip, reachable",
           "[control][grasp]") {
