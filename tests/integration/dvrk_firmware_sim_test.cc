@@ -469,14 +469,12 @@ TEST_CASE("dvrk backend drives firmware_sim over UDP", "[integration][dvrk]") {
   INFO(summary.dump());
   CHECK(count(summary, "datagrams_rejected") == 0);
   CHECK(count(summary, "state_commands_ignored") == 0);
-  CHECK(count(summary, "datagrams_received") <= client.counters().commands_sent);
   CHECK(count(summary, "commands_applied") + count(summary, "commands_refused") ==
         count(summary, "datagrams_received"));
   CHECK(count(summary, "commands_applied") > 0);
   CHECK(count(summary, "system_commands") >= 2);
   CHECK(count(summary, "servo_jp_executed") > 0);
   CHECK(count(summary, "servo_jp_executed") <= client.servo_sent());
-  CHECK(count(summary, "datagrams_sent") >= client.counters().messages_received);
   const double uptime_s = summary["uptime_s"].get<double>();
   WARN("UDP rates while servoing (control loop at 1 kHz, default servo_rate_hz): "
        << state_rate << " state datagrams/s received, " << command_rate << " commands/s sent ("
@@ -491,6 +489,12 @@ TEST_CASE("dvrk backend drives firmware_sim over UDP", "[integration][dvrk]") {
   REQUIRE(session.run_until([&] { return client.state().stale; }, 2s));
   CHECK(client.read(session.now()).code() == StatusCode::kStale);
   CHECK(client.counters().stale_transitions >= 1);
+
+  // The link thread publishes its counters after each round: compare them once it has
+  // stopped (deactivate joins it), not while a datagram may be sent but not yet counted.
+  REQUIRE(client.deactivate().is_ok());
+  CHECK(count(summary, "datagrams_received") <= client.counters().commands_sent);
+  CHECK(count(summary, "datagrams_sent") >= client.counters().messages_received);
 }
 
 TEST_CASE("dvrk backend stays consistent under loss, duplication and reordering",
