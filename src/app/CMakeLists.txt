@@ -9,7 +9,6 @@ needlepick_target(needlepick_data_paths)
 
 add_library(needlepick_app_lib
   bench_command.cc
-  bench_tracking.cc
   calibrate_command.cc
   cli.cc
   evaluate_command.cc
@@ -19,7 +18,7 @@ add_library(needlepick_app_lib
   system_config.cc
   track_command.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io
-  needlepick_firmware_renderer needlepick_evaluation needlepick_server needlepick_data_paths
+  needlepick_firmware_renderer needlepick_bench needlepick_evaluation needlepick_server needlepick_data_paths
   ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_app_lib SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
@@ -28,6 +27,3 @@ needlepick_target(needlepick_app_lib)
 add_executable(needlepick main.cc)
 target_link_libraries(needlepick PRIVATE needlepick_app_lib)
 needlepick_target(needlepick)
-
-# calibrate simulate: the calibration procedure against firmware_sim.
-target_sources(needlepick_app_lib PRIVATE calibrate_simulate.cc)

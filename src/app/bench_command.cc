@@ -5,7 +5,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "app/bench_tracking.h"
+#include "bench/tracking_bench.h"
 
 namespace needlepick::app {
 namespace {
@@ -30,7 +30,7 @@ nlohmann::json tracking_command(const std::vector<std::string>& raw) {
                        {"frames", "seed", "resolution", "peers", "peer-box-px", "threads", "scene",
                         "camera", "vision", "frames-out"},
                        {"no-occlusion"});
-  BenchTrackingOptions options;
+  bench::BenchTrackingOptions options;
   options.frames = static_cast<int>(args.integer("frames", options.frames, 2, 100000));
   options.seed =
       static_cast<std::uint64_t>(args.integer("seed", 1, 0, std::numeric_limits<long long>::max()));
@@ -50,7 +50,7 @@ nlohmann::json tracking_command(const std::vector<std::string>& raw) {
   if (const auto f = args.optional("frames-out")) options.frames_out = *f;
   options.progress = &std::cerr;
   try {
-    validate(options);
+    bench::validate(options);
   } catch (const std::invalid_argument& e) {
     // validate() names the field; say which argument it came from.
     throw usage_error(std::string("--") + e.what());
@@ -58,7 +58,7 @@ nlohmann::json tracking_command(const std::vector<std::string>& raw) {
   std::cerr << "bench tracking: " << options.frames << " frames at " << options.resolution.width
             << "x" << options.resolution.height << ", seed " << options.seed
             << (options.occlusion ? ", with" : ", without") << " occlusion episodes\n";
-  return run_tracking_benchmark(options);
+  return bench::run_tracking_benchmark(options);
 }
 
 }  // namespace

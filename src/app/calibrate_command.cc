@@ -1,6 +1,6 @@
 #include "app/calibrate_command.h"
 
-#include "app/calibrate_simulate.h"
+#include "bench/simulated_calibration.h"
 #include "calibration/absolute_orientation.h"
 #include "calibration/stereo_calibration.h"
 #include "calibration/transform_file.h"
@@ -165,14 +165,14 @@ nlohmann::json workspace_command(const std::vector<std::string>& raw) {
 
 nlohmann::json simulate_command(const std::vector<std::string>& raw) {
   const Arguments args(raw, {"seed", "out", "views", "corners", "scan-points"});
-  SimulatedCalibrationOptions options;
+  bench::SimulatedCalibrationOptions options;
   options.seed = static_cast<std::uint64_t>(args.integer("seed", 1, 0, 1LL << 62));
   options.out_dir = args.required("out");
   options.stereo_views = static_cast<int>(args.integer("views", options.stereo_views, 3, 200));
   options.touch_corners = static_cast<int>(args.integer("corners", options.touch_corners, 3, 30));
   options.scan_points = static_cast<int>(args.integer("scan-points", options.scan_points, 9, 5000));
   try {
-    return run_simulated_calibration(options);
+    return bench::run_simulated_calibration(options);
   } catch (const std::runtime_error& e) {
     throw CliError("internal", e.what(), 1);
   }

@@ -1,5 +1,6 @@
 #include "app/cli.h"
 
+#include "app/data_paths.h"
 #include "core/config.h"
 
 #include <algorithm>

@@ -3,7 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <limits>
+#include <optional>
 #include <vector>
 
 namespace needlepick {
@@ -30,6 +32,31 @@ inline double mean_of(const std::vector<double>& v) {
   double s = 0.0;
   for (double x : v) s += x;
   return s / static_cast<double>(v.size());
+}
+
+/// The five numbers of a box plot (smallest, quartiles by percentile_of_sorted, largest), the
+/// mean and the sample count.
+struct BoxSummary {
+  double min = 0.0;
+  double p25 = 0.0;
+  double median = 0.0;
+  double p75 = 0.0;
+  double max = 0.0;
+  double mean = 0.0;
+  std::size_t count = 0;
+};
+
+/// The box summary of `v`; nullopt without samples.
+inline std::optional<BoxSummary> box_summary(std::vector<double> v) {
+  if (v.empty()) return std::nullopt;
+  std::sort(v.begin(), v.end());
+  return BoxSummary{v.front(),
+                    percentile_of_sorted(v, 0.25),
+                    percentile_of_sorted(v, 0.5),
+                    percentile_of_sorted(v, 0.75),
+                    v.back(),
+                    mean_of(v),
+                    v.size()};
 }
 
 }  // namespace needlepick

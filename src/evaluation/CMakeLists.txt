@@ -4,6 +4,9 @@ add_library(needlepick_evaluation
   fault_injection.cc
   method.cc
   report.cc
+  report_markdown.cc
+  report_results.cc
+  report_svg.cc
   lockstep_trial.cc
   trial_recording.cc
   evaluation.cc)

@@ -4,20 +4,17 @@
 #include "record/mcap_reader.h"
 
 #include <fcntl.h>
-#include <lz4frame.h>
 #include <sys/stat.h>
 #include <unistd.h>
-#include <zstd.h>
 
 #include <algorithm>
 #include <cerrno>
-#include <cstdio>
 #include <cstring>
-#include <limits>
 #include <system_error>
 #include <utility>
 
 #include "record/mcap_format.h"
+#include "record/mcap_records.h"
 
 namespace needlepick::record {
 
@@ -33,164 +30,6 @@ constexpr std::uint64_t kFooterCrcBytes = kRecordPrefixBytes + 8 + 8;
 constexpr std::uint64_t kDataEndRecordBytes = kRecordPrefixBytes + 4;
 // The data section CRC is computed over blocks of this size when the summary is used.
 constexpr std::uint64_t kCrcBlockBytes = 1 << 20;
-
-std::string opcode_text(Opcode op) {
-  const auto opcode = static_cast<std::uint8_t>(op);
-  static const char* const kNames[] = {"",           "Header",           "Footer",
-                                       "Schema",     "Channel",          "Message",
-                                       "Chunk",      "Message Index",    "Chunk Index",
-                                       "Attachment", "Attachment Index", "Statistics",
-                                       "Metadata",   "Metadata Index",   "Summary Offset",
-                                       "Data End"};
-  char hex[8];
-  std::snprintf(hex, sizeof hex, "0x%02X", opcode);
-  if (opcode >= 1 && opcode <= 0x0F) return std::string(kNames[opcode]) + " (" + hex + ")";
-  return std::string("opcode ") + hex;
-}
-
-template <typename T>
-T get_le(const char* p) {
-  T value = 0;
-  for (std::size_t i = 0; i < sizeof(T); ++i) {
-    value |= static_cast<T>(static_cast<T>(static_cast<unsigned char>(p[i])) << (8 * i));
-  }
-  return value;
-}
-
-/// Reads the fields of one record's content in order ("Serialization"). The first field that
-/// runs past the content is remembered; every later read returns zero values, and the caller
-/// checks ok() once at the end.
-class FieldReader {
- public:
-  FieldReader(std::string_view content, Opcode opcode) : content_(content), opcode_(opcode) {}
-
-  template <typename T>
-  T integer(const char* field) {
-    if (!take(sizeof(T), field)) return 0;
-    const T value = get_le<T>(content_.data() + pos_);
-    pos_ += sizeof(T);
-    return value;
-  }
-  std::uint8_t u8(const char* field) { return integer<std::uint8_t>(field); }
-  std::uint16_t u16(const char* field) { return integer<std::uint16_t>(field); }
-  std::uint32_t u32(const char* field) { return integer<std::uint32_t>(field); }
-  std::uint64_t u64(const char* field) { return integer<std::uint64_t>(field); }
-
-  /// String, Array and Map: a uint32 byte length, then that many bytes.
-  std::string_view prefixed32(const char* field) { return prefixed(u32(field), field); }
-  /// uint64 length-prefixed Bytes.
-  std::string_view prefixed64(const char* field) { return prefixed(u64(field), field); }
-  std::string string(const char* field) { return std::string(prefixed32(field)); }
-
-  std::map<std::string, std::string> string_map(const char* field) {
-    std::map<std::string, std::string> map;
-    FieldReader entries(prefixed32(field), opcode_);
-    while (ok() && entries.ok() && !entries.at_end()) {
-      std::string key = entries.string(field);
-      std::string value = entries.string(field);
-      if (entries.ok()) map[std::move(key)] = std::move(value);
-    }
-    adopt(entries);
-    return map;
-  }
-  std::map<std::uint16_t, std::uint64_t> u16_u64_map(const char* field) {
-    std::map<std::uint16_t, std::uint64_t> map;
-    FieldReader entries(prefixed32(field), opcode_);
-    while (ok() && entries.ok() && !entries.at_end()) {
-      const std::uint16_t key = entries.u16(field);
-      const std::uint64_t value = entries.u64(field);
-      if (entries.ok()) map[key] = value;
-    }
-    adopt(entries);
-    return map;
-  }
-
-  /// Everything not read yet (a Message's data).
-  std::string_view rest() {
-    const std::string_view r = content_.substr(std::min(pos_, content_.size()));
-    pos_ = content_.size();
-    return r;
-  }
-  bool at_end() const { return pos_ >= content_.size(); }
-  bool ok() const { return failed_field_ == nullptr; }
-  std::string problem() const {
-    return opcode_text(opcode_) + " record: field '" + (failed_field_ ? failed_field_ : "") +
-           "' runs past the end of its " + std::to_string(content_.size()) + "-byte content";
-  }
-
- private:
-  bool take(std::uint64_t n, const char* field) {
-    if (!ok()) return false;
-    if (n > content_.size() - pos_) {
-      failed_field_ = field;
-      return false;
-    }
-    return true;
-  }
-  std::string_view prefixed(std::uint64_t length, const char* field) {
-    if (!take(length, field)) return {};
-    const std::string_view v = content_.substr(pos_, static_cast<std::size_t>(length));
-    pos_ += static_cast<std::size_t>(length);
-    return v;
-  }
-  void adopt(const FieldReader& inner) {
-    if (ok() && !inner.ok()) failed_field_ = inner.failed_field_;
-  }
-
-  std::string_view content_;
-  Opcode opcode_;
-  std::size_t pos_ = 0;
-  const char* failed_field_ = nullptr;
-};
-
-Result<McapSchema> parse_schema(std::string_view content) {
-  FieldReader f(content, Opcode::kSchema);
-  McapSchema s;
-  s.id = f.u16("id");
-  s.name = f.string("name");
-  s.encoding = f.string("encoding");
-  s.data = std::string(f.prefixed32("data"));
-  if (!f.ok()) return Status(StatusCode::kInvalidArgument, f.problem());
-  return s;
-}
-
-Result<McapChannel> parse_channel(std::string_view content) {
-  FieldReader f(content, Opcode::kChannel);
-  McapChannel c;
-  c.id = f.u16("id");
-  c.schema_id = f.u16("schema_id");
-  c.topic = f.string("topic");
-  c.message_encoding = f.string("message_encoding");
-  c.metadata = f.string_map("metadata");
-  if (!f.ok()) return Status(StatusCode::kInvalidArgument, f.problem());
-  return c;
-}
-
-Result<McapMessage> parse_message(std::string_view content) {
-  // "The Footer and Message records will not be extended": data is the rest of the record.
-  if (content.size() < kMessageFixedBytes) {
-    return Status(StatusCode::kInvalidArgument, "Message record of " +
-                                                    std::to_string(content.size()) +
-                                                    " bytes is shorter than its fixed fields (" +
-                                                    std::to_string(kMessageFixedBytes) + ")");
-  }
-  FieldReader f(content, Opcode::kMessage);
-  McapMessage m;
-  m.channel_id = f.u16("channel_id");
-  m.sequence = f.u32("sequence");
-  m.log_time_ns = f.u64("log_time");
-  m.publish_time_ns = f.u64("publish_time");
-  m.data = std::string(f.rest());
-  return m;
-}
-
-bool same(const McapSchema& a, const McapSchema& b) {
-  return a.name == b.name && a.encoding == b.encoding && a.data == b.data;
-}
-bool same(const McapChannel& a, const McapChannel& b) {
-  return a.schema_id == b.schema_id && a.topic == b.topic &&
-         a.message_encoding == b.message_encoding && a.metadata == b.metadata;
-}
 
 }  // namespace
 
@@ -424,47 +263,20 @@ Status McapReader::read_summary(std::uint64_t begin, std::uint64_t end) {
     Record r;
     if (Status s = read_record(at, end, options_.max_record_bytes, r); !s) return s;
     switch (r.opcode) {
-      case Opcode::kSchema: {
-        Result<McapSchema> schema = parse_schema(r.content);
-        if (!schema) return error(at, schema.status().message());
-        if (Status s = add_schema(*schema, at); !s) return s;
+      case Opcode::kSchema:
+      case Opcode::kChannel:
+        if (Status s = add_record(r.opcode, r.content, {at, std::nullopt}, nullptr); !s) return s;
         break;
-      }
-      case Opcode::kChannel: {
-        Result<McapChannel> channel = parse_channel(r.content);
-        if (!channel) return error(at, channel.status().message());
-        if (Status s = add_channel(*channel, at); !s) return s;
-        break;
-      }
       case Opcode::kStatistics: {
-        FieldReader f(r.content, Opcode::kStatistics);
-        McapStatistics st;
-        st.message_count = f.u64("message_count");
-        st.schema_count = f.u16("schema_count");
-        st.channel_count = f.u32("channel_count");
-        st.attachment_count = f.u32("attachment_count");
-        st.metadata_count = f.u32("metadata_count");
-        st.chunk_count = f.u32("chunk_count");
-        st.message_start_time_ns = f.u64("message_start_time");
-        st.message_end_time_ns = f.u64("message_end_time");
-        st.channel_message_counts = f.u16_u64_map("channel_message_counts");
-        if (!f.ok()) return error(at, f.problem());
-        statistics_ = std::move(st);
+        Result<McapStatistics> statistics = parse_statistics(r.content);
+        if (!statistics) return error(at, statistics.status().message());
+        statistics_ = std::move(statistics).value();
         break;
       }
       case Opcode::kChunkIndex: {
-        FieldReader f(r.content, Opcode::kChunkIndex);
-        ChunkIndex c;
-        c.message_start_time_ns = f.u64("message_start_time");
-        c.message_end_time_ns = f.u64("message_end_time");
-        c.chunk_start_offset = f.u64("chunk_start_offset");
-        c.chunk_length = f.u64("chunk_length");
-        c.message_index_offsets = f.u16_u64_map("message_index_offsets");
-        c.message_index_length = f.u64("message_index_length");
-        c.compression = f.string("compression");
-        c.compressed_size = f.u64("compressed_size");
-        c.uncompressed_size = f.u64("uncompressed_size");
-        if (!f.ok()) return error(at, f.problem());
+        Result<ChunkIndex> index = parse_chunk_index(r.content);
+        if (!index) return error(at, index.status().message());
+        ChunkIndex c = std::move(index).value();
         if (c.chunk_start_offset < data_begin_ || c.chunk_start_offset > data_end_ ||
             c.chunk_length > data_end_ - c.chunk_start_offset ||
             c.chunk_length < kRecordPrefixBytes) {
@@ -529,95 +341,65 @@ Status McapReader::add_channel(const McapChannel& channel, std::uint64_t offset)
   return Status::ok();
 }
 
-Status McapReader::decompress_chunk(const Record& record, std::string& records_out) const {
-  FieldReader f(record.content, Opcode::kChunk);
-  (void)f.u64("message_start_time");
-  (void)f.u64("message_end_time");
-  const std::uint64_t uncompressed_size = f.u64("uncompressed_size");
-  const std::uint32_t uncompressed_crc = f.u32("uncompressed_crc");
-  const std::string compression = f.string("compression");
-  const std::string_view records = f.prefixed64("records");
-  if (!f.ok()) return error(record.offset, f.problem());
-  if (uncompressed_size > options_.max_chunk_bytes) {
-    return error(record.offset, "chunk of " + std::to_string(uncompressed_size) +
-                                    " bytes uncompressed exceeds the reader's limit of " +
-                                    std::to_string(options_.max_chunk_bytes));
+Status McapReader::add_record(Opcode opcode, std::string_view content, RecordPlace place,
+                              const MessageSink* on_message) {
+  const auto fail = [&](const std::string& what) {
+    if (!place.chunk_offset) return error(place.offset, what);
+    return error(*place.chunk_offset,
+                 what + ", at offset " + std::to_string(place.offset) + " of the chunk's records");
+  };
+  // Schemas and Channels are named by where they are in the file: a chunk by its offset.
+  const std::uint64_t file_offset = place.chunk_offset.value_or(place.offset);
+  if (opcode == Opcode::kSchema) {
+    Result<McapSchema> schema = parse_schema(content);
+    if (!schema) return fail(schema.status().message());
+    return add_schema(*schema, file_offset);
   }
-  const auto size = static_cast<std::size_t>(uncompressed_size);
-  if (compression.empty()) {
-    if (records.size() != uncompressed_size) {
-      return error(record.offset, "uncompressed chunk holds " + std::to_string(records.size()) +
-                                      " bytes of records, its uncompressed_size says " +
-                                      std::to_string(uncompressed_size));
-    }
-    records_out.assign(records);
-  } else if (compression == "zstd") {
-    records_out.resize(size);
-    const std::size_t n = ZSTD_decompress(records_out.data(), size, records.data(), records.size());
-    if (ZSTD_isError(n) != 0) {
-      return error(record.offset,
-                   std::string("zstd chunk does not decompress: ") + ZSTD_getErrorName(n));
-    }
-    if (n != size) {
-      return error(record.offset, "zstd chunk decompresses to " + std::to_string(n) +
-                                      " bytes, its uncompressed_size says " +
-                                      std::to_string(uncompressed_size));
-    }
-  } else if (compression == "lz4") {
-    // The LZ4 frame format (what the MCAP libraries write), one or more frames.
-    records_out.resize(size);
-    LZ4F_dctx* context = nullptr;
-    if (LZ4F_isError(LZ4F_createDecompressionContext(&context, LZ4F_VERSION)) != 0) {
-      return error(record.offset, "cannot create an lz4 decompression context");
-    }
-    std::size_t in = 0, out = 0, hint = 1;
-    std::string problem;
-    while (in < records.size()) {
-      std::size_t in_size = records.size() - in;
-      std::size_t out_size = size - out;
-      hint = LZ4F_decompress(context, records_out.data() + out, &out_size, records.data() + in,
-                             &in_size, nullptr);
-      if (LZ4F_isError(hint) != 0) {
-        problem = std::string("lz4 chunk does not decompress: ") + LZ4F_getErrorName(hint);
-        break;
-      }
-      in += in_size;
-      out += out_size;
-      if (in_size == 0 && out_size == 0) {
-        problem = "lz4 chunk decompresses to more than its uncompressed_size (" +
-                  std::to_string(uncompressed_size) + " bytes)";
-        break;
-      }
-    }
-    LZ4F_freeDecompressionContext(context);
-    if (problem.empty() && hint != 0) {
-      problem = out == size ? "lz4 chunk decompresses to more than its uncompressed_size (" +
-                                  std::to_string(uncompressed_size) + " bytes)"
-                            : std::string("lz4 chunk ends inside a frame");
-    }
-    if (problem.empty() && out != size) {
-      problem = "lz4 chunk decompresses to " + std::to_string(out) +
-                " bytes, its uncompressed_size says " + std::to_string(uncompressed_size);
-    }
-    if (!problem.empty()) return error(record.offset, problem);
-  } else {
-    return error(record.offset, "chunk compressed with '" + compression +
-                                    "', which this reader does not read (it reads \"\", zstd "
-                                    "and lz4)");
+  if (opcode == Opcode::kChannel) {
+    Result<McapChannel> channel = parse_channel(content);
+    if (!channel) return fail(channel.status().message());
+    return add_channel(*channel, file_offset);
   }
-  if (uncompressed_crc != 0) {
-    const std::uint32_t crc = crc32_update(0, records_out);
-    if (crc != uncompressed_crc) {
-      return error(record.offset, "chunk CRC mismatch: uncompressed_crc says " +
-                                      std::to_string(uncompressed_crc) + ", the records give " +
-                                      std::to_string(crc));
+  if (opcode == Opcode::kMessage) {
+    Result<McapMessage> message = parse_message(content);
+    if (!message) return fail(message.status().message());
+    if (!channels_.count(message->channel_id)) {
+      return fail("Message on channel " + std::to_string(message->channel_id) +
+                  ", which no earlier Channel record defines");
+    }
+    if (on_message != nullptr) {
+      McapMessage m = std::move(message).value();
+      m.record_offset = place.offset;
+      m.chunk_offset = place.chunk_offset;
+      (*on_message)(std::move(m));
     }
   }
   return Status::ok();
 }
 
+Status McapReader::walk_chunk_record(const Record& chunk, const MessageSink* on_message) {
+  std::string records;
+  if (std::string problem = decompress_chunk(chunk.content, options_.max_chunk_bytes, records);
+      !problem.empty()) {
+    return error(chunk.offset, problem);
+  }
+  return walk_chunk(chunk.offset, records, on_message);
+}
+
+Status McapReader::read_chunk(std::uint64_t chunk_offset, const MessageSink* on_message) {
+  Record r;
+  if (Status s = read_record(chunk_offset, data_end_, options_.max_chunk_bytes, r); !s) {
+    return s;
+  }
+  if (r.opcode != Opcode::kChunk) {
+    return error(chunk_offset,
+                 "a Chunk Index points at a " + opcode_text(r.opcode) + " record, not a Chunk");
+  }
+  return walk_chunk_record(r, on_message);
+}
+
 Status McapReader::walk_chunk(std::uint64_t chunk_offset, std::string_view records,
-                              const std::function<void(McapMessage&&)>* on_message) {
+                              const MessageSink* on_message) {
   const auto fail = [&](std::uint64_t at, const std::string& what) {
     return error(chunk_offset,
                  what + ", at offset " + std::to_string(at) + " of the chunk's records");
@@ -636,28 +418,7 @@ Status McapReader::walk_chunk(std::uint64_t chunk_offset, std::string_view recor
     }
     const std::string_view content =
         records.substr(at + kRecordPrefixBytes, static_cast<std::size_t>(length));
-    if (opcode == Opcode::kSchema) {
-      Result<McapSchema> schema = parse_schema(content);
-      if (!schema) return fail(at, schema.status().message());
-      if (Status s = add_schema(*schema, chunk_offset); !s) return s;
-    } else if (opcode == Opcode::kChannel) {
-      Result<McapChannel> channel = parse_channel(content);
-      if (!channel) return fail(at, channel.status().message());
-      if (Status s = add_channel(*channel, chunk_offset); !s) return s;
-    } else if (opcode == Opcode::kMessage) {
-      Result<McapMessage> message = parse_message(content);
-      if (!message) return fail(at, message.status().message());
-      if (!channels_.count(message->channel_id)) {
-        return fail(at, "Message on channel " + std::to_string(message->channel_id) +
-                            ", which no earlier Channel record defines");
-      }
-      if (on_message != nullptr) {
-        McapMessage m = std::move(message).value();
-        m.record_offset = at;
-        m.chunk_offset = chunk_offset;
-        (*on_message)(std::move(m));
-      }
-    }
+    if (Status s = add_record(opcode, content, {at, chunk_offset}, on_message); !s) return s;
     // Other records in a chunk (none is allowed today but Schema, Channel and Message) are
     // skipped, as records of a later version.
     at += kRecordPrefixBytes + length;
@@ -681,11 +442,10 @@ Status McapReader::scan_data_section() {
     if (Status s = read_at(0, data_begin_, head); !s) return s;
     crc = crc32_update(crc, head);
   }
-  const std::function<void(McapMessage &&)> count = [this](McapMessage&& m) {
+  const MessageSink count = [this](McapMessage&& m) {
     ++scanned_counts_[m.channel_id];
     scanned_log_times_[m.channel_id].push_back(m.log_time_ns);
   };
-  std::string records;
   std::uint64_t at = data_begin_;
   data_end_ = end;
   while (at < end) {
@@ -728,221 +488,14 @@ Status McapReader::scan_data_section() {
     }
     crc = crc32_update(crc, prefix);
     crc = crc32_update(crc, r.content);
-    if (opcode == Opcode::kSchema) {
-      Result<McapSchema> schema = parse_schema(r.content);
-      if (!schema) return error(at, schema.status().message());
-      if (Status s = add_schema(*schema, at); !s) return s;
-    } else if (opcode == Opcode::kChannel) {
-      Result<McapChannel> channel = parse_channel(r.content);
-      if (!channel) return error(at, channel.status().message());
-      if (Status s = add_channel(*channel, at); !s) return s;
-    } else if (opcode == Opcode::kMessage) {
-      Result<McapMessage> message = parse_message(r.content);
-      if (!message) return error(at, message.status().message());
-      if (!channels_.count(message->channel_id)) {
-        return error(at, "Message on channel " + std::to_string(message->channel_id) +
-                             ", which no earlier Channel record defines");
-      }
-      count(std::move(message).value());
-    } else if (opcode == Opcode::kChunk) {
-      if (Status s = decompress_chunk(r, records); !s) return s;
-      if (Status s = walk_chunk(at, records, &count); !s) return s;
+    if (opcode == Opcode::kChunk) {
+      if (Status s = walk_chunk_record(r, &count); !s) return s;
+    } else if (Status s = add_record(opcode, r.content, {at, std::nullopt}, &count); !s) {
+      return s;
     }
     at += kRecordPrefixBytes + r.content.size();
   }
   for (auto& [channel_id, times] : scanned_log_times_) std::sort(times.begin(), times.end());
-  return Status::ok();
-}
-
-const McapChannel* McapReader::channel(std::string_view topic) const {
-  for (const auto& [id, c] : channels_) {
-    if (c.topic == topic) return &c;
-  }
-  return nullptr;
-}
-
-Result<std::uint64_t> McapReader::message_count(std::uint16_t channel_id) {
-  if (!summary_used_) {
-    const auto it = scanned_counts_.find(channel_id);
-    return it == scanned_counts_.end() ? std::uint64_t{0} : it->second;
-  }
-  if (statistics_ && !statistics_->channel_message_counts.empty()) {
-    const auto it = statistics_->channel_message_counts.find(channel_id);
-    return it == statistics_->channel_message_counts.end() ? std::uint64_t{0} : it->second;
-  }
-  Result<std::vector<std::uint64_t>> times = log_times(channel_id);
-  if (!times) return times.status();
-  return static_cast<std::uint64_t>(times->size());
-}
-
-Result<std::vector<std::uint64_t>> McapReader::log_times(std::uint16_t channel_id) {
-  if (!summary_used_ || chunk_indexes_.empty()) {
-    if (summary_used_) {
-      // A summary without Chunk Indexes: the messages are outside chunks; read them.
-      std::vector<std::uint64_t> times;
-      const std::set<std::uint16_t> saved = wanted_;
-      rewind({channel_id});
-      for (;;) {
-        Result<std::optional<McapMessage>> m = next();
-        if (!m) return m.status();
-        if (!m->has_value()) break;
-        times.push_back((*m)->log_time_ns);
-      }
-      rewind(saved);
-      std::sort(times.begin(), times.end());
-      return times;
-    }
-    const auto it = scanned_log_times_.find(channel_id);
-    return it == scanned_log_times_.end() ? std::vector<std::uint64_t>{} : it->second;
-  }
-  std::vector<std::uint64_t> times;
-  std::string records;
-  const std::function<void(McapMessage &&)> collect = [&](McapMessage&& m) {
-    if (m.channel_id == channel_id) times.push_back(m.log_time_ns);
-  };
-  for (const ChunkIndex& c : chunk_indexes_) {
-    if (c.message_index_offsets.empty()) {
-      // No message index for this chunk: read it.
-      Record r;
-      if (Status s = read_record(c.chunk_start_offset, data_end_, options_.max_chunk_bytes, r);
-          !s) {
-        return s;
-      }
-      if (r.opcode != Opcode::kChunk) {
-        return error(c.chunk_start_offset,
-                     "a Chunk Index points at a " + opcode_text(r.opcode) + " record, not a Chunk");
-      }
-      if (Status s = decompress_chunk(r, records); !s) return s;
-      if (Status s = walk_chunk(c.chunk_start_offset, records, &collect); !s) return s;
-      continue;
-    }
-    const auto it = c.message_index_offsets.find(channel_id);
-    if (it == c.message_index_offsets.end()) continue;
-    Record r;
-    if (Status s = read_record(it->second, data_end_, options_.max_record_bytes, r); !s) return s;
-    FieldReader f(r.content, Opcode::kMessageIndex);
-    const std::uint16_t id = f.u16("channel_id");
-    FieldReader entries(f.prefixed32("records"), Opcode::kMessageIndex);
-    if (!f.ok()) return error(it->second, f.problem());
-    if (r.opcode != Opcode::kMessageIndex || id != channel_id) {
-      return error(it->second, "the Chunk Index of the chunk at offset " +
-                                   std::to_string(c.chunk_start_offset) + " points at a " +
-                                   opcode_text(r.opcode) + " record of channel " +
-                                   std::to_string(id) + ", not the Message Index of channel " +
-                                   std::to_string(channel_id));
-    }
-    while (!entries.at_end()) {
-      const std::uint64_t log_time = entries.u64("records");
-      (void)entries.u64("records");  // the offset in the chunk
-      if (!entries.ok()) return error(it->second, entries.problem());
-      times.push_back(log_time);
-    }
-  }
-  std::sort(times.begin(), times.end());
-  return times;
-}
-
-void McapReader::rewind(const std::set<std::uint16_t>& channel_ids) {
-  wanted_ = channel_ids;
-  next_chunk_ = 0;
-  next_offset_ = data_begin_;
-  pending_.clear();
-  pending_next_ = 0;
-  failed_ = Status::ok();
-}
-
-Result<std::optional<McapMessage>> McapReader::next() {
-  if (!failed_) return failed_;
-  while (pending_next_ >= pending_.size()) {
-    pending_.clear();
-    pending_next_ = 0;
-    if (cursor_done()) return std::optional<McapMessage>{};
-    if (Status s = load_next_block(); !s) {
-      failed_ = s;
-      return s;
-    }
-  }
-  return std::optional<McapMessage>{std::move(pending_[pending_next_++])};
-}
-
-bool McapReader::indexed_cursor() const { return summary_used_ && !chunk_indexes_.empty(); }
-
-bool McapReader::cursor_done() const {
-  return indexed_cursor() ? next_chunk_ >= chunk_indexes_.size() : next_offset_ >= data_end_;
-}
-
-Status McapReader::load_next_block() {
-  if (!indexed_cursor()) return load_linear_block();
-  // The chunks by the index, skipping those that hold none of the channels asked for.
-  while (next_chunk_ < chunk_indexes_.size()) {
-    const ChunkIndex& c = chunk_indexes_[next_chunk_++];
-    const bool skip = !wanted_.empty() && !c.message_index_offsets.empty() &&
-                      std::none_of(wanted_.begin(), wanted_.end(), [&](std::uint16_t id) {
-                        return c.message_index_offsets.count(id) != 0;
-                      });
-    if (!skip) return load_chunk_messages(c.chunk_start_offset);
-  }
-  return Status::ok();
-}
-
-Status McapReader::load_chunk_messages(std::uint64_t chunk_offset) {
-  Record r;
-  if (Status s = read_record(chunk_offset, data_end_, options_.max_chunk_bytes, r); !s) {
-    return s;
-  }
-  if (r.opcode != Opcode::kChunk) {
-    return error(chunk_offset,
-                 "a Chunk Index points at a " + opcode_text(r.opcode) + " record, not a Chunk");
-  }
-  std::string records;
-  if (Status s = decompress_chunk(r, records); !s) return s;
-  const std::function<void(McapMessage &&)> keep = [this](McapMessage&& m) {
-    if (wanted_.empty() || wanted_.count(m.channel_id)) pending_.push_back(std::move(m));
-  };
-  return walk_chunk(chunk_offset, records, &keep);
-}
-
-Status McapReader::load_linear_block() {
-  // One record of the data section: a Message outside chunks, or a chunk's messages.
-  while (next_offset_ < data_end_ && pending_.empty()) {
-    const std::uint64_t at = next_offset_;
-    std::string prefix;
-    if (Status s = read_at(at, kRecordPrefixBytes, prefix); !s) return s;
-    const auto opcode = static_cast<Opcode>(prefix[0]);
-    const std::uint64_t limit =
-        opcode == Opcode::kChunk ? options_.max_chunk_bytes : options_.max_record_bytes;
-    Record r;
-    if (Status s = read_record(at, data_end_, limit, r); !s) return s;
-    next_offset_ = at + kRecordPrefixBytes + r.content.size();
-    if (opcode == Opcode::kSchema) {
-      Result<McapSchema> schema = parse_schema(r.content);
-      if (!schema) return error(at, schema.status().message());
-      if (Status s = add_schema(*schema, at); !s) return s;
-    } else if (opcode == Opcode::kChannel) {
-      Result<McapChannel> channel = parse_channel(r.content);
-      if (!channel) return error(at, channel.status().message());
-      if (Status s = add_channel(*channel, at); !s) return s;
-    } else if (opcode == Opcode::kMessage) {
-      Result<McapMessage> message = parse_message(r.content);
-      if (!message) return error(at, message.status().message());
-      if (!channels_.count(message->channel_id)) {
-        return error(at, "Message on channel " + std::to_string(message->channel_id) +
-                             ", which no earlier Channel record defines");
-      }
-      if (wanted_.empty() || wanted_.count(message->channel_id)) {
-        McapMessage m = std::move(message).value();
-        m.record_offset = at;
-        pending_.push_back(std::move(m));
-      }
-    } else if (opcode == Opcode::kChunk) {
-      std::string records;
-      if (Status s = decompress_chunk(r, records); !s) return s;
-      const std::function<void(McapMessage &&)> keep = [this](McapMessage&& m) {
-        if (wanted_.empty() || wanted_.count(m.channel_id)) pending_.push_back(std::move(m));
-      };
-      if (Status s = walk_chunk(at, records, &keep); !s) return s;
-    }
-  }
   return Status::ok();
 }
 

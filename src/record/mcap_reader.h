@@ -33,6 +33,7 @@ namespace needlepick::record {
 
 namespace mcap {
 enum class Opcode : std::uint8_t;  // record/mcap_format.h
+struct ChunkIndex;                 // record/mcap_records.h
 }  // namespace mcap
 
 struct McapReaderOptions {
@@ -141,17 +142,15 @@ class McapReader {
   std::uint64_t file_size() const { return file_size_; }
 
  private:
-  struct ChunkIndex {
-    std::uint64_t message_start_time_ns = 0;
-    std::uint64_t message_end_time_ns = 0;
-    std::uint64_t chunk_start_offset = 0;
-    std::uint64_t chunk_length = 0;
-    std::map<std::uint16_t, std::uint64_t> message_index_offsets;
-    std::uint64_t message_index_length = 0;
-    std::string compression;
-    std::uint64_t compressed_size = 0;
-    std::uint64_t uncompressed_size = 0;
+  using ChunkIndex = mcap::ChunkIndex;
+  using MessageSink = std::function<void(McapMessage&&)>;
+  /// Where a Schema, Channel or Message record is: its offset in the file or, in a chunk, in the
+  /// chunk's decompressed records, with the Chunk record's offset in the file.
+  struct RecordPlace {
+    std::uint64_t offset = 0;
+    std::optional<std::uint64_t> chunk_offset;
   };
+
   /// One record read from the file: its opcode, where it starts and its content.
   struct Record {
     mcap::Opcode opcode{};
@@ -174,12 +173,18 @@ class McapReader {
   /// does not fit is an error; `limit` caps its content length.
   Status read_record(std::uint64_t offset, std::uint64_t end, std::uint64_t limit,
                      Record& out) const;
-  /// Verifies and decompresses the Chunk record `record` into `records_out`.
-  Status decompress_chunk(const Record& record, std::string& records_out) const;
-  /// Walks the records of a decompressed chunk: registers schemas and channels, and hands each
-  /// message to `on_message` (when not null).
+  /// A Schema, Channel or Message record of the data section or a chunk: registers schemas and
+  /// channels and hands a message to `on_message` (when not null); other kinds are skipped.
+  /// Errors name the record's place.
+  Status add_record(mcap::Opcode opcode, std::string_view content, RecordPlace place,
+                    const MessageSink* on_message);
+  /// Verifies and decompresses the Chunk record `chunk`, then walks its records.
+  Status walk_chunk_record(const Record& chunk, const MessageSink* on_message);
+  /// The same, of the record at `chunk_offset`, which must be a Chunk.
+  Status read_chunk(std::uint64_t chunk_offset, const MessageSink* on_message);
+  /// Walks the records of a decompressed chunk, each through add_record.
   Status walk_chunk(std::uint64_t chunk_offset, std::string_view records,
-                    const std::function<void(McapMessage&&)>* on_message);
+                    const MessageSink* on_message);
   Status add_schema(const McapSchema& schema, std::uint64_t offset);
   Status add_channel(const McapChannel& channel, std::uint64_t offset);
   /// The message cursor: with Chunk Indexes it visits chunks through them, else it walks the
@@ -188,6 +193,8 @@ class McapReader {
   bool cursor_done() const;
   Status load_next_block();
   Status load_chunk_messages(std::uint64_t chunk_offset);
+  /// Keeps the messages of the channels asked for in pending_.
+  MessageSink keep_wanted();
   Status load_linear_block();
 
   int fd_ = -1;        // the file; -1 when reading bytes_

@@ -23,7 +23,9 @@ if(NEEDLEPICK_FUZZ)
     ${src}/vision/needle_model.cc
     ${src}/vision/vision_config.cc
     ${src}/app/system_config.cc
-    ${src}/record/mcap_reader.cc)
+    ${src}/record/mcap_reader.cc
+    ${src}/record/mcap_reader_messages.cc
+    ${src}/record/mcap_records.cc)
   find_package(ZLIB REQUIRED)
   find_package(PkgConfig REQUIRED)
   pkg_check_modules(NEEDLEPICK_ZSTD REQUIRED IMPORTED_TARGET libzstd)

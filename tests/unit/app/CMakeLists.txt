@@ -2,8 +2,10 @@ needlepick_add_test(NAME app_cli_test
   SOURCES cli_test.cc
   LIBS needlepick_app_lib LABELS unit)
 add_dependencies(app_cli_test needlepick)
-include(bench.cmake)
-include(calibrate_sim.cmake)
+# `bench tracking`'s arguments (the benchmark itself: tests/unit/bench/).
+needlepick_add_test(NAME app_bench_command_test
+  SOURCES bench_command_test.cc
+  LIBS needlepick_app_lib LABELS unit)
 needlepick_add_test(NAME app_system_config_test
   SOURCES system_config_test.cc
   LIBS needlepick_app_lib LABELS unit)

@@ -7,20 +7,21 @@
 //
 // A benchmark reports figures, not verdicts (STYLE.md): the tracker's goals are compared in
 // docs/tracking.md, not here.
+//
+// The parts: tracking_score.h (scoring against the truth), peer_tracker.h (the OpenCV peers),
+// occlusion_script.h (the instrument's episodes); this file renders the sequence and runs them.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
 #include <iosfwd>
 #include <nlohmann/json.hpp>
-#include <opencv2/core/types.hpp>
 #include <string>
 #include <vector>
 
-namespace needlepick::app {
+#include "bench/peer_tracker.h"
 
-/// OpenCV trackers the benchmark can run beside ours.
-inline constexpr const char* kPeerNames[] = {"csrt", "kcf"};
+namespace needlepick::bench {
 
 struct BenchTrackingOptions {
   /// Frame pairs to render (at 25 fps of simulated time). In [2, 100000]. Default 300.
@@ -70,4 +71,4 @@ void validate(const BenchTrackingOptions& options);
 /// std::invalid_argument for bad options and ConfigError for unreadable configuration files.
 nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options);
 
-}  // namespace needlepick::app
+}  // namespace needlepick::bench

@@ -1,20 +1,17 @@
 // The tracking benchmark on short sequences: the report's shape and sanity, the occlusion
-// script, option validation and the command's usage errors. No timing assertions: throughput is
+// script, and option validation (the command's usage errors:
+// tests/unit/app/bench_command_test.cc). No timing assertions: throughput is
 // a figure for docs/tracking.md, not a verdict.
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <iostream>
-#include <sstream>
 #include <string>
 #include <vector>
 
-#include "app/bench_command.h"
-#include "app/bench_tracking.h"
-#include "app/cli.h"
+#include "bench/tracking_bench.h"
 
-namespace needlepick::app {
+namespace needlepick::bench {
 namespace {
 
 void check_finite_number(const nlohmann::json& j, const std::string& path) {
@@ -65,20 +62,9 @@ BenchTrackingOptions short_run(int frames, std::uint64_t seed) {
   return o;
 }
 
-/// Runs dispatch() as main() would, capturing stdout.
-int run_cli(const std::vector<std::string>& args, nlohmann::json& printed) {
-  std::ostringstream captured;
-  std::streambuf* old = std::cout.rdbuf(captured.rdbuf());
-  const int code = dispatch(bench_commands(), args);
-  std::cout.rdbuf(old);
-  printed = nlohmann::json::parse(captured.str());
-  return code;
-}
-
 }  // namespace
 
-TEST_CASE("the benchmark reports every method on a sequence with occlusion episodes",
-          "[app][bench]") {
+TEST_CASE("the benchmark reports every method on a sequence with occlusion episodes", "[bench]") {
   // 75 frames = 3 s: the first episode starts between 1 and 2 s, so it is always inside.
   // CSRT (~50 ms per marker and eye) gets its own shorter case below.
   BenchTrackingOptions o = short_run(75, 3);
@@ -114,7 +100,7 @@ TEST_CASE("the benchmark reports every method on a sequence with occlusion episo
   CHECK(modes == 74);
 }
 
-TEST_CASE("without occlusion our tracker finds all markers accurately", "[app][bench]") {
+TEST_CASE("without occlusion our tracker finds all markers accurately", "[bench]") {
   BenchTrackingOptions o = short_run(40, 2);
   o.occlusion = false;
   o.peers = {"kcf"};
@@ -140,7 +126,7 @@ TEST_CASE("without occlusion our tracker finds all markers accurately", "[app][b
         ours["search_modes"]["full_search"].get<int>());
 }
 
-TEST_CASE("CSRT runs beside ours at another resolution", "[app][bench]") {
+TEST_CASE("CSRT runs beside ours at another resolution", "[bench]") {
   BenchTrackingOptions o = short_run(8, 4);
   o.occlusion = false;
   o.peers = {"csrt"};
@@ -157,7 +143,7 @@ TEST_CASE("CSRT runs beside ours at another resolution", "[app][bench]") {
   CHECK(r["ours"]["detected_fraction"].get<double>() >= 0.85);
 }
 
-TEST_CASE("the sequence is reproducible from its seed", "[app][bench]") {
+TEST_CASE("the sequence is reproducible from its seed", "[bench]") {
   BenchTrackingOptions o = short_run(20, 5);
   o.peers = {};
   const nlohmann::json a = run_tracking_benchmark(o);
@@ -170,7 +156,7 @@ TEST_CASE("the sequence is reproducible from its seed", "[app][bench]") {
 
 TEST_CASE(
     "bench tracking --frames-out writes one line per scored frame that agrees with the report",
-    "[app][bench]") {
+    "[bench]") {
   BenchTrackingOptions o = short_run(40, 2);
   o.peers = {};
   const std::filesystem::path file =
@@ -207,7 +193,7 @@ TEST_CASE(
   CHECK_THROWS_WITH(run_tracking_benchmark(o), Catch::Contains("frames-out"));
 }
 
-TEST_CASE("bad benchmark options are rejected naming the field", "[app][bench]") {
+TEST_CASE("bad benchmark options are rejected naming the field", "[bench]") {
   BenchTrackingOptions o;
   SECTION("frames") {
     o.frames = 1;
@@ -245,31 +231,4 @@ TEST_CASE("bad benchmark options are rejected naming the field", "[app][bench]")
   CHECK_NOTHROW(validate(o));
 }
 
-TEST_CASE("bench tracking gives usage errors naming the argument", "[app][bench]") {
-  const auto usage = [](const std::vector<std::string>& extra, const std::string& named) {
-    std::vector<std::string> args{"bench", "tracking"};
-    args.insert(args.end(), extra.begin(), extra.end());
-    nlohmann::json printed;
-    INFO(named);
-    CHECK(run_cli(args, printed) == 2);
-    CHECK(printed["error"]["code"] == "usage");
-    CHECK_THAT(printed["error"]["message"].get<std::string>(), Catch::Contains(named));
-  };
-  usage({"--frames", "ten"}, "--frames");
-  usage({"--frames", "1"}, "--frames");
-  usage({"--seed", "-3"}, "--seed");
-  usage({"--resolution", "640by480"}, "--resolution");
-  usage({"--resolution", "4000x3000"}, "--resolution");
-  usage({"--peers", "csrt,goturn"}, "--peers");
-  usage({"--peers", ""}, "--peers");
-  usage({"--threads", "0"}, "--threads");
-  usage({"--peer-box-px", "1000"}, "--peer-box-px");
-  usage({"--peer-box-px", "a"}, "--peer-box-px");
-  usage({"--bogus", "1"}, "--bogus");
-
-  nlohmann::json help;
-  CHECK(run_cli({"bench", "tracking", "--help"}, help) == 0);
-  CHECK_THAT(help["help"]["usage"].get<std::string>(), Catch::Contains("--resolution WxH"));
-}
-
-}  // namespace needlepick::app
+}  // namespace needlepick::bench

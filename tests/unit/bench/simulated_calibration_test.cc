@@ -1,6 +1,6 @@
 // `calibrate simulate` through its function, with few views and scan points to stay fast: the
 // recovered calibration must be near the simulator's truth and the files must load back.
-#include "app/calibrate_simulate.h"
+#include "bench/simulated_calibration.h"
 
 #include <catch2/catch.hpp>
 #include <filesystem>
@@ -9,11 +9,11 @@
 #include "vision/stereo_rig.h"
 
 using namespace needlepick;
-using needlepick::app::mean_distance_to_fitted_plane;
-using needlepick::app::run_simulated_calibration;
-using needlepick::app::SimulatedCalibrationOptions;
+using needlepick::bench::mean_distance_to_fitted_plane;
+using needlepick::bench::run_simulated_calibration;
+using needlepick::bench::SimulatedCalibrationOptions;
 
-TEST_CASE("mean_distance_to_fitted_plane is the paper's D_mean", "[app][calibrate]") {
+TEST_CASE("mean_distance_to_fitted_plane is the paper's D_mean", "[bench][calibrate]") {
   // Points alternately 1 mm above and below a tilted plane: the fit is the plane, D_mean 1 mm.
   const Vector3 n = Vector3(0.2, -0.3, 1.0).normalized();
   const Vector3 u = n.unitOrthogonal();
@@ -30,7 +30,7 @@ TEST_CASE("mean_distance_to_fitted_plane is the paper's D_mean", "[app][calibrat
                   std::invalid_argument);
 }
 
-TEST_CASE("calibrate simulate recovers the simulator's calibration", "[app][calibrate]") {
+TEST_CASE("calibrate simulate recovers the simulator's calibration", "[bench][calibrate]") {
   const std::filesystem::path dir =
       std::filesystem::temp_directory_path() / "needlepick_calibrate_simulate_test";
   std::filesystem::remove_all(dir);

@@ -2,8 +2,8 @@
 // run against firmware_sim, where the truth is known: stereo calibration on rendered
 // 3 mm chessboard views, X_EW from a rendered 10 mm workspace board, X_RW from the simulated arm
 // touching board corners (the configured arm with its systematic error; tip-placement noise),
-// and the paper's plane-scan check. Lives in app/ because it needs firmware_sim; calibration/ does
-// not.
+// and the paper's plane-scan check. Lives in bench/ because it needs firmware_sim; calibration/
+// does not.
 #pragma once
 
 #include <Eigen/Core>
@@ -12,7 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
-namespace needlepick::app {
+namespace needlepick::bench {
 
 struct SimulatedCalibrationOptions {
   /// Seeds the board poses, the renderer noise, the arm's encoder noise and the placement
@@ -50,4 +50,4 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
 /// absolute distance of the points to it: the paper's D_mean. Unit: m.
 double mean_distance_to_fitted_plane(const std::vector<Eigen::Vector3d>& points);
 
-}  // namespace needlepick::app
+}  // namespace needlepick::bench

@@ -1,4 +1,4 @@
-#include "app/calibrate_simulate.h"
+#include "bench/simulated_calibration.h"
 
 #include <Eigen/SVD>
 #include <algorithm>
@@ -11,6 +11,7 @@
 #include <string>
 
 #include "app/data_paths.h"
+#include "bench/default_path.h"
 #include "calibration/absolute_orientation.h"
 #include "calibration/stereo_calibration.h"
 #include "calibration/transform_file.h"
@@ -26,18 +27,13 @@
 #include "robot_io/robot_io_config.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::app {
+namespace needlepick::bench {
 namespace {
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 constexpr double kMmPerM = 1e3;
 /// Where the workspace board's centre is laid on the floor (below the nominal needle). Unit: m.
 const Vector3 kWorkspaceBoardCentre_W(0.03, 0.03, 0.0);
-
-std::filesystem::path or_default(const std::filesystem::path& p,
-                                 const std::filesystem::path& fallback) {
-  return p.empty() ? fallback : p;
-}
 
 Eigen::Matrix3d to_eigen(const cv::Matx33d& m) {
   Eigen::Matrix3d e;
@@ -263,7 +259,7 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
   std::filesystem::create_directories(options.out_dir);
   std::mt19937_64 rng(options.seed);
 
-  const std::filesystem::path& config_dir = data_paths().config;
+  const std::filesystem::path& config_dir = app::data_paths().config;
   const StereoRig rig_true = StereoRig::load(or_default(
       options.camera_calibration, firmware_sim::default_camera_calibration_path(config_dir)));
   const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(
@@ -455,4 +451,4 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
             {"workspace_images", workspace_dir.string()}}}};
 }
 
-}  // namespace needlepick::app
+}  // namespace needlepick::bench
