@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "bench/peer_tracker.h"
@@ -94,8 +95,10 @@ TEST_CASE("summary scales the samples and says null without any", "[bench][score
   CHECK(j["p95"].get<double>() == Approx(38.5));
   const nlohmann::json empty = summary({}, 1.0);
   CHECK(empty["count"] == 0);
-  CHECK(empty["mean"].is_null());
-  CHECK(empty["max"].is_null());
+  // NaN, which the report's JSON writes as null.
+  CHECK(std::isnan(empty["mean"].get<double>()));
+  CHECK(std::isnan(empty["max"].get<double>()));
+  CHECK(empty.dump().find("\"mean\":null") != std::string::npos);
   CHECK(fraction(1, 4) == Approx(0.25));
   CHECK(std::isnan(fraction(0, 0)));
 }
@@ -134,7 +137,7 @@ TEST_CASE("a detection is correct within 2 mm and a wrong one is counted", "[ben
   CHECK(j["needle_tracked_fraction"].get<double>() == Approx(0.0));
   CHECK(j["fully_tracked_fraction"].get<double>() == Approx(0.0));
   CHECK(j["needle_states"]["lost"] == 3);
-  CHECK(j["needle_position_error_mm"]["mean"].is_null());
+  CHECK(j["needle_position_error_mm"]["count"] == 0);
   CHECK(j["by_hidden_markers"][0]["frames"] == 2);
   CHECK(j["by_hidden_markers"][1]["frames"] == 1);
   CHECK(j["by_hidden_markers"][0]["all_markers_found"] == 2);
