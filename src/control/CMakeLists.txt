@@ -8,6 +8,9 @@ add_library(needlepick_control
   trajectory.cc
   joint_controller.cc
   arm_bringup.cc
+  tool_correction.cc
+  needle_motion_monitor.cc
+  grasp_verifier.cc
   task_controller.cc)
 target_link_libraries(needlepick_control PUBLIC needlepick_kinematics needlepick_vision
   needlepick_robot_io_api)

@@ -14,13 +14,13 @@ GraspPlanner::GraspPlanner(const PsmModel& model, const NeedleModel& needle,
   validate(check);
 }
 
-Pose GraspPlanner::K_of(const Pose& X_RT) const {
-  Pose X_RK = X_RT;
-  X_RK.translate(Vector3(0.0, 0.0, -model_.config().jaw_tip_offset_m));
-  return X_RK;
+Pose GraspPlanner::K_of(const Pose& X_RkT) const {
+  Pose X_RkK = X_RkT;
+  X_RkK.translate(Vector3(0.0, 0.0, -model_.config().jaw_tip_offset_m));
+  return X_RkK;
 }
 
-Pose GraspPlanner::grasp_pose(const Pose& X_RN, bool tangent_forward, double tilt,
+Pose GraspPlanner::grasp_pose(const Pose& X_AN, bool tangent_forward, double tilt,
                               double twist) const {
   const double s = config_.arc_fraction_from_tip;
   const Vector3 p_N = needle_.point_N(s);
@@ -38,17 +38,21 @@ Pose GraspPlanner::grasp_pose(const Pose& X_RN, bool tangent_forward, double til
   X_NT.linear() = R_NT;
   // The wire sits jaw_depth behind the tip: origin = wire point + depth·z_T.
   X_NT.translation() = p_N + config_.jaw_depth_m * R_NT.col(2);
-  return X_RN * X_NT;
+  return X_AN * X_NT;
 }
 
-Pose GraspPlanner::ideal_grasp_pose(const Pose& X_RN, bool tangent_forward) const {
-  return grasp_pose(X_RN, tangent_forward, 0.0, 0.0);
+Pose GraspPlanner::ideal_grasp_pose(const Pose& X_AN, bool tangent_forward) const {
+  return grasp_pose(X_AN, tangent_forward, 0.0, 0.0);
 }
 
-Result<GraspPlan> GraspPlanner::plan(const Pose& X_RN, const JointPositions& seed) const {
-  if (!X_RN.matrix().allFinite() || !seed.all_finite()) {
+Result<GraspPlan> GraspPlanner::plan(const Pose& X_RN, const Vector3& delta_R,
+                                     const JointPositions& seed) const {
+  if (!X_RN.matrix().allFinite() || !delta_R.allFinite() || !seed.all_finite()) {
     return Status(StatusCode::kInvalidArgument, "grasp planner: non-finite needle pose or seed");
   }
+  // The needle as the kinematics would have to reach it.
+  Pose X_RkN = X_RN;
+  X_RkN.translation() -= delta_R;
   GraspPlan best;
   double best_cost = std::numeric_limits<double>::infinity();
   Status last_error(StatusCode::kUnreachable, "grasp planner: no reachable jaw orientation");
@@ -64,15 +68,15 @@ Result<GraspPlan> GraspPlanner::plan(const Pose& X_RN, const JointPositions& see
         const double twist = (iw == 0 ? 0.0 : (iw % 2 == 1 ? 1.0 : -1.0) * ((iw + 1) / 2) * step);
         const double cost = std::abs(tilt) + std::abs(twist);
         if (cost >= best_cost) continue;
-        const Pose X_RT = grasp_pose(X_RN, forward, tilt, twist);
-        Pose X_RT_pre = X_RT;
-        X_RT_pre.translate(Vector3(0.0, 0.0, -config_.pre_grasp_distance_m));
-        const Result<IkSolution> pre = model_.inverse_closed_form(K_of(X_RT_pre), seed);
+        const Pose X_RkT = grasp_pose(X_RkN, forward, tilt, twist);
+        Pose X_RkT_pre = X_RkT;
+        X_RkT_pre.translate(Vector3(0.0, 0.0, -config_.pre_grasp_distance_m));
+        const Result<IkSolution> pre = model_.inverse_closed_form(K_of(X_RkT_pre), seed);
         if (!pre) {
           last_error = pre.status();
           continue;
         }
-        const Result<IkSolution> at = model_.inverse_closed_form(K_of(X_RT), pre->joints);
+        const Result<IkSolution> at = model_.inverse_closed_form(K_of(X_RkT), pre->joints);
         if (!at) {
           last_error = at.status();
           continue;
@@ -82,11 +86,8 @@ Result<GraspPlan> GraspPlanner::plan(const Pose& X_RN, const JointPositions& see
         const double total = cost + 1e-3 * motion;
         if (total >= best_cost) continue;
         best_cost = total;
-        best.X_RN = X_RN;
-        best.arc_length_m = config_.arc_fraction_from_tip * needle_.config().arc_length_m;
-        best.p_R_grasp_point = X_RN * needle_.point_N(config_.arc_fraction_from_tip);
-        best.X_RT_grasp = X_RT;
-        best.X_RT_pre = X_RT_pre;
+        best.X_RkT_grasp = X_RkT;
+        best.X_RkT_pre = X_RkT_pre;
         best.q_pre = pre->joints;
         best.q_grasp = at->joints;
         best.tilt_rad = tilt;
@@ -96,6 +97,14 @@ Result<GraspPlan> GraspPlanner::plan(const Pose& X_RN, const JointPositions& see
     }
   }
   if (!std::isfinite(best_cost)) return last_error;
+  best.X_RN = X_RN;
+  best.arc_length_m = config_.arc_fraction_from_tip * needle_.config().arc_length_m;
+  best.p_R_grasp_point = X_RN * needle_.point_N(config_.arc_fraction_from_tip);
+  best.delta_R = delta_R;
+  best.X_RT_grasp = best.X_RkT_grasp;
+  best.X_RT_grasp.translation() += delta_R;
+  best.X_RT_pre = best.X_RkT_pre;
+  best.X_RT_pre.translation() += delta_R;
   return best;
 }
 

@@ -31,15 +31,22 @@
 namespace needlepick::control {
 
 struct GraspPlan {
-  /// The needle pose the plan was made for, in R.
+  /// The needle pose the plan was made for, true coordinates in R (from the camera).
   Pose X_RN = Pose::Identity();
   /// Planned grasp point on the wire (R) and its arc length from the tip (m).
   Vector3 p_R_grasp_point = Vector3::Zero();
   double arc_length_m = 0.0;
-  /// Jaw tip pose at the grasp and at the pre-grasp (backed off along −z_T), in R.
+  /// Jaw tip pose at the grasp and at the pre-grasp (backed off along −z_T), true coordinates
+  /// in R: where the tool should be.
   Pose X_RT_grasp = Pose::Identity();
   Pose X_RT_pre = Pose::Identity();
-  /// Joints for both (FK tool tip = the poses above, nominal kinematics).
+  /// The same poses in Rk, the robot base as the arm's kinematics believe it: what the joints
+  /// below reach by nominal forward kinematics (FK tool tip of q_grasp = X_RkT_grasp, of q_pre =
+  /// X_RkT_pre). They differ from the true ones by the tool-loop correction only.
+  Pose X_RkT_grasp = Pose::Identity();
+  Pose X_RkT_pre = Pose::Identity();
+  /// The tool-loop correction the plan was made with: p_R = p_Rk + δ_R. Unit: m.
+  Vector3 delta_R = Vector3::Zero();
   JointPositions q_grasp;
   JointPositions q_pre;
   /// Deviation from the ideal orientation needed to reach it. Unit: rad.
@@ -54,18 +61,22 @@ class GraspPlanner {
   /// Keeps references to `model` and `needle`. Throws std::invalid_argument for a bad config.
   GraspPlanner(const PsmModel& model, const NeedleModel& needle, const GraspConfig& config);
 
-  /// The ideal jaw pose (no reachability search) for a needle at X_RN, in R.
-  Pose ideal_grasp_pose(const Pose& X_RN, bool tangent_forward = true) const;
+  /// The ideal jaw pose (no reachability search) for a needle at X_AN, in the same frame A.
+  Pose ideal_grasp_pose(const Pose& X_AN, bool tangent_forward = true) const;
 
-  /// Plans for the needle at X_RN (R), seeding IK with `seed`. Errors name why no plan
-  /// exists: kOutOfRange (no reachable orientation within the search bounds), or the IK error.
-  Result<GraspPlan> plan(const Pose& X_RN, const JointPositions& seed) const;
+  /// Plans for the needle at X_RN (true coordinates) given the tool-loop correction `delta_R`
+  /// (true − kinematic; zero without the tool loop), seeding IK with `seed`. The search runs in
+  /// Rk, on the needle as the kinematics would have to reach it (X_RkN = X_RN shifted by −δ).
+  /// Errors name why no plan exists: kInvalidArgument (non-finite input), kUnreachable (no
+  /// orientation within the search bounds reachable), or the IK error of the last candidate.
+  Result<GraspPlan> plan(const Pose& X_RN, const Vector3& delta_R,
+                         const JointPositions& seed) const;
 
   const GraspConfig& config() const { return config_; }
 
  private:
-  Pose grasp_pose(const Pose& X_RN, bool tangent_forward, double tilt, double twist) const;
-  Pose K_of(const Pose& X_RT) const;
+  Pose grasp_pose(const Pose& X_AN, bool tangent_forward, double tilt, double twist) const;
+  Pose K_of(const Pose& X_RkT) const;
 
   const PsmModel& model_;
   const NeedleModel& needle_;

@@ -5,10 +5,6 @@
 #include <stdexcept>
 
 namespace needlepick::control {
-namespace {
-constexpr double kJawMin_rad = -0.698;
-constexpr double kJawMax_rad = 1.396;
-}  // namespace
 
 std::string_view joint_control_mode_name(JointControlMode mode) {
   switch (mode) {
@@ -29,14 +25,82 @@ JointController::JointController(const PsmModel& model, const JointControlConfig
   validate(check);
 }
 
+namespace {
+
+bool ready_for_motion(const RobotState& state) {
+  const OperatingStateReport& os = state.operating_state;
+  return !state.stale && os.state == OperatingState::kEnabled && os.is_homed &&
+         state.link_problem.empty() && state.measured_js.valid &&
+         state.measured_js.position.all_finite();
+}
+
+}  // namespace
+
+void JointController::start_from(const RobotState& state, Timestamp now) {
+  // Start from the arm's own setpoint only when it was received and is valid; a default
+  // (never received) setpoint is zeros, which would be servoed to.
+  const bool setpoint_usable = state.setpoint_js.valid && state.setpoint_js.position.all_finite();
+  setpoint_ = setpoint_usable ? state.setpoint_js.position : state.measured_js.position;
+  const bool jaw_setpoint_usable =
+      state.jaw_setpoint_js.valid && std::isfinite(state.jaw_setpoint_js.position_rad);
+  jaw_setpoint_ =
+      jaw_setpoint_usable ? state.jaw_setpoint_js.position_rad : state.jaw_measured_js.position_rad;
+  if (!std::isfinite(jaw_setpoint_)) jaw_setpoint_ = 0.0;
+  initialised_ = true;
+  last_tick_ = now;
+}
+
+std::string_view JointController::target_problem(Timestamp now) {
+  if (target_.seq == 0) return "no_target";
+  if (!target_.q.all_finite() || !std::isfinite(target_.jaw_rad)) {
+    ++stats_.rejected_targets;
+    return "non_finite_target";
+  }
+  if (to_seconds(now - target_.stamp) > config_.target_max_age_s ||
+      target_.stamp > now + from_seconds(config_.target_max_age_s)) {
+    ++stats_.stale_targets;
+    return "stale_target";
+  }
+  return "";
+}
+
+void JointController::track(Timestamp now, double dt, JointControlTick& tick) {
+  if (target_.seq != active_seq_) {  // a new target: interpolate from where we are
+    active_seq_ = target_.seq;
+    from_ = setpoint_;
+    from_jaw_ = jaw_setpoint_;
+    from_stamp_ = now;
+  }
+  JointPositions goal = target_.q;
+  const JointPositions clamped = model_.clamp_to_limits(goal);
+  if (!(clamped == goal)) {
+    tick.limit_clamped = true;
+    ++stats_.limit_clamps;
+    goal = clamped;
+  }
+  const double span = to_seconds(target_.reach_by - from_stamp_);
+  const double f = span > 1e-9 ? std::clamp(to_seconds(now - from_stamp_) / span, 0.0, 1.0) : 1.0;
+  for (int i = 0; i < kPsmJointCount; ++i) {
+    const double wanted = from_[i] + f * (goal[i] - from_[i]);
+    const double max_step = config_.max_velocity[static_cast<std::size_t>(i)] * dt;
+    const double step = std::clamp(wanted - setpoint_[i], -max_step, max_step);
+    if (step != wanted - setpoint_[i]) tick.rate_limited = true;
+    setpoint_[i] += step;
+  }
+  // Within the instrument's jaw limits (the kinematics configuration).
+  const double jaw_goal =
+      std::clamp(target_.jaw_rad, model_.config().jaw_lower_rad, model_.config().jaw_upper_rad);
+  const double jaw_wanted = from_jaw_ + f * (jaw_goal - from_jaw_);
+  const double jaw_step = config_.max_jaw_velocity_rad_s * dt;
+  jaw_setpoint_ += std::clamp(jaw_wanted - jaw_setpoint_, -jaw_step, jaw_step);
+  if (tick.rate_limited) ++stats_.rate_limited_ticks;
+  tick.mode = JointControlMode::kTracking;
+}
+
 JointControlTick JointController::step(Timestamp now, const RobotState& state, RobotIo& io) {
   ++stats_.ticks;
   JointControlTick tick;
-  const OperatingStateReport& os = state.operating_state;
-  const bool ready = !state.stale && os.state == OperatingState::kEnabled && os.is_homed &&
-                     state.link_problem.empty() && state.measured_js.valid &&
-                     state.measured_js.position.all_finite();
-  if (!ready) {
+  if (!ready_for_motion(state)) {
     // Nothing is commanded: a robot that is not ready must not receive motion. Forget the
     // setpoint so that the next start is from the measured position, never an old one.
     initialised_ = false;
@@ -44,64 +108,13 @@ JointControlTick JointController::step(Timestamp now, const RobotState& state, R
     last_tick_ = now;
     return tick;
   }
-  if (!initialised_) {
-    // Start from the arm's own setpoint only when it was received and is valid; a default
-    // (never received) setpoint is zeros, which would be servoed to.
-    const bool setpoint_usable = state.setpoint_js.valid && state.setpoint_js.position.all_finite();
-    setpoint_ = setpoint_usable ? state.setpoint_js.position : state.measured_js.position;
-    const bool jaw_setpoint_usable =
-        state.jaw_setpoint_js.valid && std::isfinite(state.jaw_setpoint_js.position_rad);
-    jaw_setpoint_ = jaw_setpoint_usable ? state.jaw_setpoint_js.position_rad
-                                        : state.jaw_measured_js.position_rad;
-    if (!std::isfinite(jaw_setpoint_)) jaw_setpoint_ = 0.0;
-    initialised_ = true;
-    last_tick_ = now;
-  }
+  if (!initialised_) start_from(state, now);
   const double dt = std::clamp(to_seconds(now - last_tick_), 0.0, 0.01);
   last_tick_ = now;
 
-  // Which target, if any, is usable.
-  std::string_view reason;
-  if (target_.seq == 0) {
-    reason = "no_target";
-  } else if (!target_.q.all_finite() || !std::isfinite(target_.jaw_rad)) {
-    reason = "non_finite_target";
-    ++stats_.rejected_targets;
-  } else if (to_seconds(now - target_.stamp) > config_.target_max_age_s ||
-             target_.stamp > now + from_seconds(config_.target_max_age_s)) {
-    reason = "stale_target";
-    ++stats_.stale_targets;
-  }
-
+  const std::string_view reason = target_problem(now);
   if (reason.empty()) {
-    if (target_.seq != active_seq_) {  // a new target: interpolate from where we are
-      active_seq_ = target_.seq;
-      from_ = setpoint_;
-      from_jaw_ = jaw_setpoint_;
-      from_stamp_ = now;
-    }
-    JointPositions goal = target_.q;
-    const JointPositions clamped = model_.clamp_to_limits(goal);
-    if (!(clamped == goal)) {
-      tick.limit_clamped = true;
-      ++stats_.limit_clamps;
-      goal = clamped;
-    }
-    const double span = to_seconds(target_.reach_by - from_stamp_);
-    const double f = span > 1e-9 ? std::clamp(to_seconds(now - from_stamp_) / span, 0.0, 1.0) : 1.0;
-    for (int i = 0; i < kPsmJointCount; ++i) {
-      const double wanted = from_[i] + f * (goal[i] - from_[i]);
-      const double max_step = config_.max_velocity[static_cast<std::size_t>(i)] * dt;
-      const double step = std::clamp(wanted - setpoint_[i], -max_step, max_step);
-      if (step != wanted - setpoint_[i]) tick.rate_limited = true;
-      setpoint_[i] += step;
-    }
-    const double jaw_goal = std::clamp(target_.jaw_rad, kJawMin_rad, kJawMax_rad);
-    const double jaw_wanted = from_jaw_ + f * (jaw_goal - from_jaw_);
-    const double jaw_step = config_.max_jaw_velocity_rad_s * dt;
-    jaw_setpoint_ += std::clamp(jaw_wanted - jaw_setpoint_, -jaw_step, jaw_step);
-    if (tick.rate_limited) ++stats_.rate_limited_ticks;
-    tick.mode = JointControlMode::kTracking;
+    track(now, dt, tick);
   } else {
     ++stats_.holds;
     active_seq_ = 0;

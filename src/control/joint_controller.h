@@ -1,8 +1,9 @@
 // The 1 kHz joint-control stage: takes the task's latest joint target (stamped,
 // with the time by which to reach it), interpolates towards it, bounds every step by the joint
-// velocity limits, keeps setpoints within the joint limits, holds on a stale, non-finite or
-// missing target, and writes servo_jp / jaw/servo_jp through RobotIo every tick (which also
-// keeps the dVRK's 30 ms watchdog fed while holding). Never allocates or throws in step().
+// velocity limits, keeps setpoints within the joint and jaw limits of the kinematics
+// configuration, holds on a stale, non-finite or missing target, and writes servo_jp / jaw/servo_jp
+// through RobotIo every tick (which also keeps the dVRK's 30 ms watchdog fed while holding). Never
+// allocates or throws in step().
 #pragma once
 
 #include <cstdint>
@@ -66,7 +67,8 @@ struct JointControlStats {
 
 class JointController {
  public:
-  /// Keeps a reference to `model` (limits). Throws std::invalid_argument for a bad config.
+  /// Keeps a reference to `model` (joint and jaw limits). Throws std::invalid_argument for a bad
+  /// config.
   JointController(const PsmModel& model, const JointControlConfig& config);
 
   /// The task's latest target (the newest wins).
@@ -82,6 +84,13 @@ class JointController {
   const JointPositions& setpoint() const { return setpoint_; }
 
  private:
+  /// The first tick with a ready robot: start from its setpoint (or measured position).
+  void start_from(const RobotState& state, Timestamp now);
+  /// Why the target cannot be used at `now` ("" when it can), counting the rejection.
+  std::string_view target_problem(Timestamp now);
+  /// One step of `dt` towards the target, within the velocity, joint and jaw limits.
+  void track(Timestamp now, double dt, JointControlTick& tick);
+
   const PsmModel& model_;
   JointControlConfig config_;
   JointTarget target_;

@@ -1,17 +1,21 @@
 // The pick-up task: IDLE → FOLLOWING → APPROACHING → GRASPING → RETURNING →
-// DONE, plus ABORTED and FAULT. A step object run at camera rate: each step takes the newest
-// perception output, the robot state and (optionally) the observed tool band, and produces the
-// joint target for the 1 kHz joint-control stage — or none, which makes that stage hold.
+// DONE, plus ABORTED and FAULT (task_states.h: one type per state). A step object run at camera
+// rate: each step takes the newest perception output, the robot state and (optionally) the
+// observed tool band, and returns the joint target for the 1 kHz joint-control stage — or none,
+// which makes that stage hold — with the events of that step. Commands return their events too:
+// the task keeps none.
 //
-// All geometry is in R, the robot base: the needle comes from E through the calibration
-// (X_RE = X_RW·X_EW⁻¹), the tool from forward kinematics of the measured joints, corrected —
-// when the tool loop is on — by δ_R, the filtered difference between where the tool band is seen
-// and where the kinematics put it (endpoint closed loop). The tool is commanded in kinematic
-// coordinates: to put the true tip at p, command p − δ.
+// Two frames share the robot base. R is the truth: the needle comes from E through the
+// calibration (X_RE = X_RW·X_EW⁻¹), and so does the tool band. Rk is the base as the arm's
+// kinematics believe it: forward kinematics of the measured joints put the tool there. The tool
+// loop (ToolCorrection) learns δ_R, the difference between where the tool band is seen and where
+// the kinematics put it (endpoint closed loop): p_R = p_Rk + δ_R. Targets are set in R and
+// commanded in Rk: to put the true tip at p, command p − δ.
 //
 // Safety rules: a stale or lost needle estimate, stale robot state, an IK failure, a limit or an
 // RCM violation never produce a target (the joint stage holds) and are reported as events;
-// `abort` from any state holds at the measured position.
+// `abort` from any state but FAULT holds at the measured position (FAULT holds already and
+// leaves only through `reset`).
 #pragma once
 
 #include <cstdint>
@@ -21,10 +25,14 @@
 #include <vector>
 
 #include "control/grasp_planner.h"
+#include "control/grasp_verifier.h"
 #include "control/joint_controller.h"
+#include "control/needle_motion_monitor.h"
 #include "control/pbvs.h"
 #include "control/stationarity.h"
 #include "control/task_config.h"
+#include "control/task_states.h"
+#include "control/tool_correction.h"
 #include "control/trajectory.h"
 #include "kinematics/psm_model.h"
 #include "robot_io/robot_io.h"
@@ -34,42 +42,23 @@
 
 namespace needlepick::control {
 
-enum class TaskState {
-  kIdle,
-  kFollowing,
-  kApproaching,
-  kGrasping,
-  kReturning,
-  kDone,
-  kAborted,
-  kFault
-};
 /// "IDLE", "FOLLOWING", ... (the API's spelling).
 std::string_view task_state_name(TaskState state);
 
-/// Sub-phase of APPROACHING / GRASPING / RETURNING, for telemetry and tests.
-/// kRetreat: FOLLOWING with the needle unseen for a while, the tool moves back to the task home
-/// (it may itself be hiding the needle from the camera).
-enum class TaskPhase {
-  kNone,
-  kToPreGrasp,
-  kAlign,
-  kFinalApproach,
-  kClose,
-  kLift,
-  kVerify,
-  kHome,
-  kRetreat
-};
+/// "none", "to_pre_grasp", ... (the API's spelling).
 std::string_view task_phase_name(TaskPhase phase);
 
+/// A transition (from ≠ to) or a report within a state (from = to).
 struct TaskEvent {
   Timestamp stamp{0};
   TaskState from = TaskState::kIdle;
   TaskState to = TaskState::kIdle;
-  /// A slug: "start", "needle_still", "needle_moved", "grasp_planned", "grasp_unreachable",
-  /// "ik_failed", "needle_lost", "needle_stale", "robot_stale", "robot_fault", "grasp_closed",
-  /// "grasp_verified", "grasp_not_verified", "returned", "abort", "timeout", ...
+  /// A slug. Transitions: "start", "needle_still" (the grasp is planned), "needle_moved",
+  /// "needle_stale", "at_grasp_pose", "grasp_verified", "retry", "grasp_failed",
+  /// "grasp_unverified", "returned", "timeout", "robot_fault", "reset", and the reason given to
+  /// `abort` or `fault` ("abort", "disable", "robot_io_error"). Reports: "needle_lost",
+  /// "needle_stale", "robot_stale", "retreat", "grasp_unreachable", "ik_failed",
+  /// "align_timeout", "grasp_closed", "grasp_verified", "grasp_not_verified".
   std::string reason;
   std::string detail;
 };
@@ -78,6 +67,24 @@ struct TaskEvent {
 const char* task_event_level(TaskState to);
 /// One line for a log: "FROM -> TO (reason)" for a transition, else "reason: detail".
 std::string task_event_text(const TaskEvent& e);
+
+/// The events of one call, in order. Handed over to the caller: the task keeps none.
+using TaskEvents = std::vector<TaskEvent>;
+/// Appends `from` to `to` (moving the events).
+void append_task_events(TaskEvents& to, TaskEvents&& from);
+
+/// What one step produced.
+struct [[nodiscard]] TaskStepResult {
+  /// The joint target for the joint stage; none: hold.
+  std::optional<JointTarget> target;
+  TaskEvents events;
+};
+
+/// What a command did: refused (status, no event) or the transition it made.
+struct [[nodiscard]] TaskCommandResult {
+  Status status;
+  TaskEvents events;
+};
 
 struct TaskInput {
   Timestamp now{0};
@@ -96,21 +103,22 @@ struct TaskInput {
 struct TaskTelemetry {
   TaskState state = TaskState::kIdle;
   TaskPhase phase = TaskPhase::kNone;
-  /// PBVS error (target − corrected tool tip) in R, and its norm. Unit: m.
+  /// PBVS error (target − corrected tool tip) in R. Unit: m.
   Vector3 pbvs_error_R = Vector3::Zero();
-  /// The target of the tool tip in R (follow point, pre-grasp, grasp), true-tip coordinates.
+  /// The target of the tool tip in R (follow point, pre-grasp, grasp), true coordinates.
   Vector3 target_R = Vector3::Zero();
-  /// Tool tip from FK of the measured joints, and corrected by the tool loop. In R.
-  Vector3 tip_fk_R = Vector3::Zero();
+  /// Tool tip from FK of the measured joints (kinematic coordinates, Rk), and corrected by the
+  /// tool loop (tip_fk_Rk + δ_R: the estimate of the true tip, R). Unit: m.
+  Vector3 tip_fk_Rk = Vector3::Zero();
   Vector3 tip_corrected_R = Vector3::Zero();
-  /// Tool-loop correction δ_R and whether it is in use.
+  /// Tool-loop correction δ_R (true − kinematic) and whether it is in use. Unit: m.
   Vector3 tool_correction_R = Vector3::Zero();
   bool tool_correction_valid = false;
   std::uint64_t tool_observations = 0;
   /// Needle still according to the detector, and its spread. Unit: m.
   bool needle_still = false;
   double needle_spread_m = 0.0;
-  /// The current grasp plan, if any.
+  /// The current grasp plan, if any (its poses in R and in Rk).
   std::optional<GraspPlan> plan;
   /// When the last grasp closed (jaws commanded closed at the grasp pose).
   std::optional<Timestamp> grasp_closed_at;
@@ -126,27 +134,27 @@ class TaskController {
                  const Pose& X_RE, const Pose& X_RW);
 
   /// Commands (from the API or the runner). start: from IDLE, DONE or ABORTED → FOLLOWING.
-  /// abort: from any state → ABORTED, holding at the measured position. reset: ABORTED, DONE
-  /// or FAULT → IDLE. Errors (kUnsafe) name the state that refused.
-  Status start(Timestamp now);
-  Status abort(Timestamp now, std::string_view why = "abort");
+  /// abort: from any state but FAULT → ABORTED, holding at the measured position. reset:
+  /// ABORTED, DONE, FAULT or IDLE → IDLE. A refusal (kFailedPrecondition) names the state that
+  /// refused.
+  TaskCommandResult start(Timestamp now);
+  TaskCommandResult abort(Timestamp now, std::string_view why = "abort");
   /// The robot link failed under the task (a command that may not have reached the arm): FAULT
   /// with `why` and `detail`; the task then holds until `reset`. Refused when idle or finished.
-  Status fault(Timestamp now, std::string_view why, std::string detail = "");
-  Status reset(Timestamp now);
+  TaskCommandResult fault(Timestamp now, std::string_view why, std::string detail = "");
+  TaskCommandResult reset(Timestamp now);
 
-  /// One camera-rate step. Returns the joint target for the joint stage, or nothing (hold).
-  std::optional<JointTarget> step(const TaskInput& input);
+  /// One camera-rate step: the joint target for the joint stage (or none: hold) and the events.
+  TaskStepResult step(const TaskInput& input);
 
-  /// Where the tool band should be seen now (E), from FK of `q` and the calibration; the
-  /// runner looks for it there.
-  Vector3 predicted_tool_band_E(const JointPositions& q) const;
-  /// The band's kinematic position in R for joints q.
-  Vector3 tool_band_R(const JointPositions& q) const;
+  /// Where the tool band should be seen now (E), from FK of `q`, the tool correction and the
+  /// calibration; the runner looks for it there.
+  Vector3 predicted_tool_band_E(const JointPositions& q) const {
+    return tool_correction_.predicted_tool_band_E(q);
+  }
 
-  TaskState state() const { return telemetry_.state; }
+  TaskState state() const { return task_state_of(state_); }
   const TaskTelemetry& telemetry() const { return telemetry_; }
-  const std::vector<TaskEvent>& events() const { return events_; }
   const TaskConfig& config() const { return config_; }
   const JointPositions& home_joints() const { return q_home_; }
   const Pose& X_RE() const { return X_RE_; }
@@ -155,23 +163,45 @@ class TaskController {
   const Rotation& R_R_follow() const { return R_follow_; }
 
  private:
-  void transition(Timestamp now, TaskState to, std::string reason, std::string detail = "");
-  void event(Timestamp now, std::string reason, std::string detail = "");
-  void update_tool_correction(const TaskInput& in, const JointPositions& q);
-  Vector3 correction() const;
+  /// What every state's step sees: the input, the measured joints and where events go.
+  struct Step {
+    const TaskInput& in;
+    Timestamp now;
+    const JointPositions& q;
+    TaskEvents& events;
+  };
+  /// The last target sent (the seed of the next IK, where trajectories start).
+  struct LastTarget {
+    std::uint64_t seq = 0;
+    JointPositions q;
+    bool valid = false;
+    double jaw_rad = 0.0;
+  };
+
+  /// Enters `next` (the old state's data is gone afterwards) and reports the transition.
+  void transition(TaskEvents& events, Timestamp now, TaskStateData next, std::string reason,
+                  std::string detail = "");
+  std::optional<JointTarget> step_any(const TaskInput& in, TaskEvents& events);
+  /// The tool loop, stationarity and the tip telemetry for one step.
+  void observe(const Step& s);
   bool needle_fresh(const TaskInput& in) const;
-  std::optional<JointTarget> target_for_tip(Timestamp now, const Vector3& p_R_true_tip,
-                                            const Rotation& R_RT, const JointPositions& seed,
-                                            double jaw_rad, double horizon_s);
+  std::optional<JointTarget> target_for_tip(const Step& s, const Vector3& p_R_tip,
+                                            const Rotation& R_RT, double jaw_rad, double horizon_s);
   JointTarget make_target(Timestamp now, const JointPositions& q, double jaw_rad, double horizon_s);
-  /// Target for the current straight-line move (final approach, lift).
-  std::optional<JointTarget> target_on_line(Timestamp now, double jaw_rad, bool track_correction);
-  std::optional<JointTarget> step_following(const TaskInput& in, const JointPositions& q);
-  std::optional<JointTarget> step_approaching(const TaskInput& in, const JointPositions& q);
-  std::optional<JointTarget> step_grasping(const TaskInput& in, const JointPositions& q);
-  std::optional<JointTarget> step_returning(const TaskInput& in, const JointPositions& q);
-  bool needle_moved_since_plan(const TaskInput& in);
-  Pose plan_frame_needle(const Pose& X_RN) const;
+  /// Target one frame ahead on a straight line in Rk (final approach, lift), orientation held,
+  /// shifted by `offset_R` (none: the line as laid out).
+  std::optional<JointTarget> target_on_line(const Step& s, const LinearTrajectory& line_Rk,
+                                            const Rotation& R_RkT,
+                                            const std::optional<Vector3>& offset_R, double jaw_rad);
+  std::optional<JointTarget> step_following(const Step& s, task_states::Following& st);
+  std::optional<JointTarget> retreat(const Step& s, task_states::Following& st);
+  std::optional<JointTarget> plan_grasp(const Step& s, const Pose& X_RN, const Vector3& p_R_mid);
+  std::optional<JointTarget> step_approaching(const Step& s, task_states::Approaching& st);
+  std::optional<JointTarget> leave_approach(const Step& s, std::string reason, std::string detail);
+  std::optional<JointTarget> close_jaws(const Step& s);
+  std::optional<JointTarget> step_grasping(const Step& s, task_states::Grasping& st);
+  std::optional<JointTarget> after_verdict(const Step& s, GraspVerdict verdict);
+  std::optional<JointTarget> step_returning(const Step& s, task_states::Returning& st);
 
   const PsmModel& model_;
   const NeedleModel& needle_;
@@ -181,50 +211,24 @@ class TaskController {
   Vector3 up_R_;
   Rotation R_follow_;
   JointPositions q_home_;
-  double frame_period_s_ = 0.04;
 
+  // Step objects.
   PbvsController pbvs_;
   StationarityDetector stationarity_;
   GraspPlanner planner_;
+  ToolCorrection tool_correction_;
+  NeedleMotionMonitor motion_monitor_;
+  GraspVerifier grasp_verifier_;
 
+  TaskStateData state_;
   TaskTelemetry telemetry_;
-  std::vector<TaskEvent> events_;
   Timestamp started_at_{0};
-  Timestamp phase_started_{0};
-  Timestamp last_step_{0};
-  bool have_last_step_ = false;
+  // The camera period, measured from the steps' spacing. Unit: s.
+  double frame_period_s_ = 0.04;
+  std::optional<Timestamp> last_step_;
   Timestamp last_perception_stamp_{-1};
-  std::uint64_t target_seq_ = 0;
-  bool needle_was_fresh_ = true;
-  // Since when FOLLOWING has had no fresh needle (unset while it has one).
-  std::optional<Timestamp> unseen_since_;
   bool robot_was_fresh_ = true;
-
-  // Tool loop.
-  Vector3 delta_R_ = Vector3::Zero();
-  Timestamp delta_stamp_{0};
-  bool delta_valid_ = false;
-
-  // Plans and trajectories.
-  JointTrajectory joint_traj_;
-  LinearTrajectory line_traj_;
-  Rotation R_hold_ = Rotation::Identity();  // orientation of a linear move
-  Vector3 delta_frozen_R_ = Vector3::Zero();
-  Vector3 needle_mid_at_plan_R_ = Vector3::Zero();
-  // The triangulated markers when the grasp was planned (the moved-needle check near the tool).
-  std::array<Vector3, kMarkerCount> markers_at_plan_R_{};
-  std::array<bool, kMarkerCount> marker_seen_at_plan_{};
-  int moved_frames_ = 0;
-  Timestamp moved_check_stamp_{-1};
-  Vector3 needle_mid_at_grasp_R_ = Vector3::Zero();
-  // The needle pose the grasp was planned for (true coordinates), the verification's fallback.
-  Pose plan_needle_R_ = Pose::Identity();
-  std::array<Vector3, kMarkerCount> markers_at_grasp_R_{};
-  std::array<bool, kMarkerCount> marker_seen_at_grasp_{};
-  JointPositions q_last_target_;
-  bool have_last_target_ = false;
-  double jaw_target_ = 0.0;
-  bool hold_sent_ = false;  // ABORTED: the hold target went out
+  LastTarget last_target_;
 };
 
 }  // namespace needlepick::control

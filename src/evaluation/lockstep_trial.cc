@@ -190,6 +190,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
   pipeline::RobotSnapshot robot_snap;
   pipeline::PerceivedSnapshot perceived_snap;
   Timestamp tool_frame_stamp{0};
+  // The task's events of the whole trial (it hands them over per call).
+  control::TaskEvents task_events;
   std::size_t events_recorded = 0;
   control::JointControlMode joint_mode = control::JointControlMode::kIdle;
 
@@ -370,9 +372,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     if (fresh || now - last_task_step >= frame_period) {
       last_task_step = now;
       if (bringup == Bringup::kReady && !started && now >= t_start) {
-        if (Status st = task.start(now); !st) {
+        control::TaskCommandResult st = task.start(now);
+        control::append_task_events(task_events, std::move(st.events));
+        if (!st.status) {
           result.reason = "start_refused";
-          result.events.push_back("start: " + st.message());
+          result.events.push_back("start: " + st.status.message());
           break;
         }
         started = true;
@@ -384,7 +388,9 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
         in.perception = last_perception ? &*last_perception : nullptr;
         in.tool = tool_seen ? &tool_obs : nullptr;
         in.tool_joints = in.tool != nullptr ? &delivered_joints : nullptr;
-        if (const std::optional<control::JointTarget> target = task.step(in)) {
+        control::TaskStepResult stepped = task.step(in);
+        control::append_task_events(task_events, std::move(stepped.events));
+        if (const std::optional<control::JointTarget>& target = stepped.target) {
           const control::TaskState ts = task.state();
           const bool towards_needle = (ts == control::TaskState::kFollowing &&
                                        task.telemetry().phase != control::TaskPhase::kRetreat) ||
@@ -442,15 +448,15 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
       // As in `run`: a refused command or a failed write faults the task, and FAULT holds.
       ++result.robot_io_errors;
       if (started) {
-        (void)task.fault(now, "robot_io_error",
-                         std::to_string(result.robot_io_errors) + " failed robot calls");
+        control::TaskCommandResult faulted = task.fault(
+            now, "robot_io_error", std::to_string(result.robot_io_errors) + " failed robot calls");
+        control::append_task_events(task_events, std::move(faulted.events));
       }
     }
 
     if (recording) {
-      const std::vector<control::TaskEvent>& events = task.events();
-      for (; events_recorded < events.size(); ++events_recorded) {
-        const control::TaskEvent& e = events[events_recorded];
+      for (; events_recorded < task_events.size(); ++events_recorded) {
+        const control::TaskEvent& e = task_events[events_recorded];
         recording->log(e.stamp, control::task_event_level(e.to), control::task_event_text(e));
       }
       if (recording->due(now)) {
@@ -496,12 +502,11 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     }
     result.hold_drift_m = drift;
     result.held_safely =
-        !task.events().empty() && !task.events().back().reason.empty() && drift < kHoldStillM;
+        !task_events.empty() && !task_events.back().reason.empty() && drift < kHoldStillM;
   }
   if (recording) {
-    const std::vector<control::TaskEvent>& events = task.events();
-    for (; events_recorded < events.size(); ++events_recorded) {
-      const control::TaskEvent& e = events[events_recorded];
+    for (; events_recorded < task_events.size(); ++events_recorded) {
+      const control::TaskEvent& e = task_events[events_recorded];
       recording->log(e.stamp, control::task_event_level(e.to), control::task_event_text(e));
     }
     result.recording_messages = recording->messages();
@@ -517,14 +522,14 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
 
   // Outcome from the simulator's grasp model.
   result.final_state = std::string(control::task_state_name(task.state()));
-  result.reason = task.events().empty() ? "" : task.events().back().reason;
+  result.reason = task_events.empty() ? "" : task_events.back().reason;
   if (!started && result.reason != "start_refused") result.reason = "bringup_failed";
   if (!done_time && started && task.state() != control::TaskState::kAborted &&
       task.state() != control::TaskState::kFault) {
     result.reason = "trial_timeout";
   }
   result.grasp_attempts = task.telemetry().grasp_attempts;
-  for (const control::TaskEvent& e : task.events()) {
+  for (const control::TaskEvent& e : task_events) {
     if (result.events.size() >= 60) break;
     std::string line = std::to_string(to_seconds(e.stamp - t_start)).substr(0, 6) + " s " +
                        std::string(control::task_state_name(e.from));

@@ -431,7 +431,7 @@ void RealtimeRunner::task_loop() {
   ThreadTiming timing(0.0);
   std::optional<PerceivedFrame> latest;
   Timestamp last_step{0};
-  std::size_t events_seen = 0;
+  control::TaskEvents ev;  // this round's task events
   control::TaskState last_state = task_.state();
   RobotSnapshot robot_snap;
   // Heap-held: 28 KiB of samples is better kept off the thread's stack.
@@ -444,6 +444,13 @@ void RealtimeRunner::task_loop() {
     robot_snap = robot_for_task_.read();
     const RobotState robot = robot_snap.to_state();
     if (!robot_snap.stale) joint_history.add(robot_snap.stamp, robot_snap.measured);
+
+    ev.clear();
+    // The task's answer to a command: its events are this round's, its status the reply's.
+    const auto command = [&ev](control::TaskCommandResult r) {
+      control::append_task_events(ev, std::move(r.events));
+      return std::move(r.status);
+    };
 
     // Commands.
     while (const std::optional<Command> c = commands_.try_pop()) {
@@ -458,14 +465,14 @@ void RealtimeRunner::task_loop() {
             reply.status = Status(StatusCode::kUnsafe,
                                   "start_grasp refused: the arm is not enabled and homed");
           } else {
-            reply.status = task_.start(now);
+            reply.status = command(task_.start(now));
           }
           break;
         case CommandKind::kAbort:
-          reply.status = task_.abort(now, "abort");
+          reply.status = command(task_.abort(now, "abort"));
           break;
         case CommandKind::kReset:
-          reply.status = task_.reset(now);
+          reply.status = command(task_.reset(now));
           if (reply.status.is_ok() && config_.on_task_reset) config_.on_task_reset();
           break;
         case CommandKind::kHome:
@@ -481,7 +488,7 @@ void RealtimeRunner::task_loop() {
                                       std::string(control::task_state_name(s)) + " (abort first)");
             break;
           }
-          if (moving) (void)task_.abort(now, "disable");
+          if (moving) (void)command(task_.abort(now, "disable"));
           const StateCommand sc = c->kind == CommandKind::kHome     ? StateCommand::kHome
                                   : c->kind == CommandKind::kEnable ? StateCommand::kEnable
                                                                     : StateCommand::kDisable;
@@ -505,9 +512,9 @@ void RealtimeRunner::task_loop() {
     // holds). Reads that fail make the state stale, and the task holds on that by itself.
     if (robot_snap.write_errors > write_errors_seen) {
       write_errors_seen = robot_snap.write_errors;
-      (void)task_.fault(
+      (void)command(task_.fault(
           now, "robot_io_error",
-          std::to_string(write_errors_seen) + " failed commands or writes to the robot");
+          std::to_string(write_errors_seen) + " failed commands or writes to the robot"));
     }
 
     // Newest perception output (older ones are dropped: the newest wins).
@@ -537,7 +544,9 @@ void RealtimeRunner::task_loop() {
       in.perception = latest ? &latest->output : nullptr;
       in.tool = tool_joints ? &tool : nullptr;
       in.tool_joints = tool_joints ? &*tool_joints : nullptr;
-      if (std::optional<control::JointTarget> target = task_.step(in)) {
+      control::TaskStepResult stepped = task_.step(in);
+      control::append_task_events(ev, std::move(stepped.events));
+      if (std::optional<control::JointTarget>& target = stepped.target) {
         // Only a step on a fresh frame is a glass-to-servo path (an idle step reuses an old one).
         target->source_stamp = fresh ? latest->output.capture_stamp : Timestamp{0};
         target_.write(*target);
@@ -552,9 +561,7 @@ void RealtimeRunner::task_loop() {
       publish_timing(ThreadId::kTask, timing.stats());
     }
     // Events.
-    const std::vector<control::TaskEvent>& ev = task_.events();
-    for (; events_seen < ev.size(); ++events_seen) {
-      const control::TaskEvent& e = ev[events_seen];
+    for (const control::TaskEvent& e : ev) {
       RuntimeEvent r;
       r.stamp = e.stamp;
       r.type = e.from != e.to ? "task_state" : "log";

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <tuple>
 
 #include "control/grasp_planner.h"
 #include "control/joint_controller.h"
@@ -213,7 +214,7 @@ TEST_CASE("grasp planner: jaw axis through the needle plane, 2/3 from the tip, r
   for (const Vector3& p_W :
        {Vector3(0.05, 0.05, 0.035), Vector3(0.04, 0.06, 0.03), Vector3(0.06, 0.04, 0.045)}) {
     const Pose X_RN = X_RW * needle_X_WN(p_W);
-    const Result<GraspPlan> plan = planner.plan(X_RN, kStart);
+    const Result<GraspPlan> plan = planner.plan(X_RN, Vector3::Zero(), kStart);
     REQUIRE(plan.is_ok());
     const GraspPlan& g = *plan;
     // FK of the planned joints is the planned pose.
@@ -245,12 +246,136 @@ TEST_CASE("grasp planner: jaw axis through the needle plane, 2/3 from the tip, r
   }
   // Out of reach: refused with a reason, never a partial plan.
   const Pose far = X_RW * needle_X_WN(Vector3(0.05, 0.05, -0.5));
-  const Result<GraspPlan> none = planner.plan(far, kStart);
+  const Result<GraspPlan> none = planner.plan(far, Vector3::Zero(), kStart);
   CHECK_FALSE(none.is_ok());
   CHECK_FALSE(none.status().message().empty());
   Pose nan = X_RW;
   nan.translation().x() = std::numeric_limits<double>::quiet_NaN();
-  CHECK(planner.plan(nan, kStart).status().code() == StatusCode::kInvalidArgument);
+  CHECK(planner.plan(nan, Vector3::Zero(), kStart).status().code() == StatusCode::kInvalidArgument);
+}
+
+TEST_CASE("grasp planner: with a tool correction, the joints reach the plan in Rk",
+          "[control][grasp]") {
+  // p_R = p_Rk + δ_R: the plan's true poses are where the tool should be, its kinematic poses
+  // what the joints reach by nominal forward kinematics.
+  const NeedleModel needle;
+  const GraspPlanner planner(psm_model(), needle, GraspConfig{});
+  const Pose X_RN = scene_X_RW() * needle_X_WN(Vector3(0.05, 0.05, 0.035));
+  const Vector3 delta_R(0.002, -0.003, 0.001);
+  const Result<GraspPlan> plan = planner.plan(X_RN, delta_R, kStart);
+  REQUIRE(plan.is_ok());
+  const GraspPlan& g = *plan;
+  CHECK(g.delta_R == delta_R);
+  CHECK(g.X_RN.isApprox(X_RN, 0.0));
+  for (const auto& [q, X_RkT, X_RT] : {std::tuple{g.q_grasp, g.X_RkT_grasp, g.X_RT_grasp},
+                                       std::tuple{g.q_pre, g.X_RkT_pre, g.X_RT_pre}}) {
+    const Pose fk = psm_model().forward_tool_tip(q);
+    CHECK((fk.translation() - X_RkT.translation()).norm() < 1e-6);
+    CHECK(rotation_angle_between(fk.linear(), X_RkT.linear()) < 1e-6);
+    CHECK((X_RT.translation() - (X_RkT.translation() + delta_R)).norm() < 1e-12);
+    CHECK(X_RT.linear() == X_RkT.linear());
+  }
+  // The grasp point is on the true needle, and the jaws hold it there in R.
+  const Vector3 wire_T = g.X_RT_grasp.inverse() * g.p_R_grasp_point;
+  CHECK(wire_T.head<2>().norm() < 1e-9);
+  // The same as planning, without correction, for the needle shifted into Rk.
+  Pose X_RkN = X_RN;
+  X_RkN.translation() -= delta_R;
+  const Result<GraspPlan> in_Rk = planner.plan(X_RkN, Vector3::Zero(), kStart);
+  REQUIRE(in_Rk.is_ok());
+  CHECK(in_Rk->q_grasp == g.q_grasp);
+  CHECK(in_Rk->X_RkT_grasp.isApprox(g.X_RkT_grasp, 0.0));
+}
+
+TEST_CASE("joint stage: the jaw goal is kept within the kinematics' jaw limits",
+          "[control][joint]") {
+  PsmKinematicsConfig kinematics = psm_model().config();
+  kinematics.jaw_lower_rad = -0.2;
+  kinematics.jaw_upper_rad = 0.5;
+  const PsmModel model(kinematics);
+  JointController jc(model, JointControlConfig{});
+  RecordingRobotIo io;
+  Timestamp t = from_seconds(1.0);
+  const RobotState s = ready_state(kStart, t);
+  for (const double goal_rad : {1.2, -0.6}) {
+    JointTarget target;
+    target.q = kStart;
+    target.jaw_rad = goal_rad;
+    for (int k = 0; k < 400; ++k) {
+      t += std::chrono::milliseconds(1);
+      target.stamp = t;
+      target.reach_by = t;
+      target.seq = static_cast<std::uint64_t>(k + 1) + (goal_rad > 0.0 ? 0 : 1000);
+      jc.set_target(target);
+      (void)jc.step(t, s, io);
+    }
+    CHECK(io.jaw.back() == Approx(goal_rad > 0.0 ? 0.5 : -0.2));
+  }
+}
+
+TEST_CASE("task: events are handed over by the call that made them, once", "[control][task]") {
+  const NeedleModel needle;
+  const TaskConfig config = load_task_config(default_task_config_path(shipped_config_dir()));
+  const Pose X_RW = scene_X_RW();
+  TaskController task(psm_model(), needle, config, X_RW * scene_X_WE(), X_RW);
+  Timestamp t = from_seconds(1.0);
+  const TaskCommandResult started = task.start(t);
+  REQUIRE(started.status.is_ok());
+  REQUIRE(started.events.size() == 1);
+  CHECK(started.events[0].from == TaskState::kIdle);
+  CHECK(started.events[0].to == TaskState::kFollowing);
+  CHECK(started.events[0].reason == "start");
+  const TaskCommandResult refused = task.start(t);
+  CHECK(refused.status.code() == StatusCode::kFailedPrecondition);
+  CHECK(refused.events.empty());
+
+  const RobotState robot = ready_state(task.home_joints(), t);
+  TaskInput in;
+  in.robot = &robot;
+  t += from_seconds(0.04);
+  in.now = t;
+  const TaskStepResult first = task.step(in);  // no needle: reported once
+  REQUIRE(first.events.size() == 1);
+  CHECK(first.events[0].reason == "needle_lost");
+  CHECK(first.events[0].stamp == t);
+  t += from_seconds(0.04);
+  in.now = t;
+  CHECK(task.step(in).events.empty());
+
+  const TaskCommandResult aborted = task.abort(t, "operator");
+  REQUIRE(aborted.events.size() == 1);
+  CHECK(aborted.events[0].to == TaskState::kAborted);
+  CHECK(aborted.events[0].reason == "operator");
+  CHECK(task_event_text(aborted.events[0]) == "FOLLOWING -> ABORTED (operator)");
+  CHECK(task.fault(t, "robot_io_error").events.empty());  // refused when aborted
+  const TaskCommandResult reset = task.reset(t);
+  REQUIRE(reset.events.size() == 1);
+  CHECK(reset.events[0].to == TaskState::kIdle);
+  CHECK(task.telemetry().state == TaskState::kIdle);
+  CHECK(task.telemetry().phase == TaskPhase::kNone);
+}
+
+TEST_CASE("task states: the variant's alternatives are TaskState's, phases follow the state",
+          "[control][task]") {
+  CHECK(task_state_of(TaskStateData{task_states::Idle{}}) == TaskState::kIdle);
+  CHECK(task_state_of(TaskStateData{task_states::Following{}}) == TaskState::kFollowing);
+  CHECK(task_state_of(TaskStateData{task_states::Approaching{}}) == TaskState::kApproaching);
+  CHECK(task_state_of(TaskStateData{task_states::Grasping{}}) == TaskState::kGrasping);
+  CHECK(task_state_of(TaskStateData{task_states::Returning{}}) == TaskState::kReturning);
+  CHECK(task_state_of(TaskStateData{task_states::Done{}}) == TaskState::kDone);
+  CHECK(task_state_of(TaskStateData{task_states::Aborted{}}) == TaskState::kAborted);
+  CHECK(task_state_of(TaskStateData{task_states::Fault{}}) == TaskState::kFault);
+  task_states::Following following;
+  CHECK(task_phase_of(following) == TaskPhase::kNone);
+  following.retreating = true;
+  CHECK(task_phase_of(following) == TaskPhase::kRetreat);
+  task_states::Approaching approaching;
+  CHECK(task_phase_of(approaching) == TaskPhase::kToPreGrasp);
+  approaching.phase = TaskPhase::kFinalApproach;
+  CHECK(task_phase_of(approaching) == TaskPhase::kFinalApproach);
+  CHECK(task_phase_of(task_states::Grasping{}) == TaskPhase::kClose);
+  CHECK(task_phase_of(task_states::Returning{}) == TaskPhase::kHome);
+  CHECK(task_phase_of(task_states::Aborted{}) == TaskPhase::kNone);
 }
 
 TEST_CASE("task: transitions, abort from every state holds at the measured position",
@@ -266,21 +391,22 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
   TaskInput in;
   in.now = t;
   in.robot = &robot;
-  CHECK_FALSE(task.step(in).has_value());  // IDLE commands nothing
-  CHECK_FALSE(task.reset(t).is_ok() == false);
+  CHECK_FALSE(task.step(in).target.has_value());  // IDLE commands nothing
+  CHECK_FALSE(task.reset(t).status.is_ok() == false);
 
-  REQUIRE(task.start(t).is_ok());
+  REQUIRE(task.start(t).status.is_ok());
   CHECK(task.state() == TaskState::kFollowing);
-  CHECK_FALSE(task.start(t).is_ok());  // already running
+  CHECK_FALSE(task.start(t).status.is_ok());  // already running
 
   SECTION("lost needle → hold (no target), reported once") {
+    int lost = 0;
     for (int k = 0; k < 5; ++k) {
       t += from_seconds(0.04);
       in.now = t;
-      CHECK_FALSE(task.step(in).has_value());
+      const TaskStepResult stepped = task.step(in);
+      CHECK_FALSE(stepped.target.has_value());
+      for (const TaskEvent& e : stepped.events) lost += e.reason == "needle_lost" ? 1 : 0;
     }
-    int lost = 0;
-    for (const TaskEvent& e : task.events()) lost += e.reason == "needle_lost" ? 1 : 0;
     CHECK(lost == 1);
     CHECK(task.state() == TaskState::kFollowing);
   }
@@ -290,7 +416,7 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
     in.perception = &old;
     t += from_seconds(0.04);
     in.now = t;
-    CHECK_FALSE(task.step(in).has_value());
+    CHECK_FALSE(task.step(in).target.has_value());
   }
   SECTION("fresh needle → follow it; still → approach; abort holds at measured") {
     const Pose X_EN = X_RE.inverse() * X_RW * needle_X_WN(Vector3(0.05, 0.05, 0.035));
@@ -304,7 +430,7 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
       // Pretend the arm tracks the target perfectly.
       RobotState r = ready_state(last ? last->q : task.home_joints(), t);
       in.robot = &r;
-      last = task.step(in);
+      last = task.step(in).target;
       REQUIRE(last.has_value());
       REQUIRE(last->q.all_finite());
       CHECK(psm_model().check_limits(last->q).is_ok());
@@ -315,18 +441,18 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
     const JointPositions measured{0.01, 0.02, 0.13, 0.0, 0.1, 0.0};
     RobotState r = ready_state(measured, t);
     in.robot = &r;
-    REQUIRE(task.abort(t).is_ok());
+    REQUIRE(task.abort(t).status.is_ok());
     CHECK(task.state() == TaskState::kAborted);
     t += from_seconds(0.04);
     in.now = t;
-    const std::optional<JointTarget> hold = task.step(in);
+    const std::optional<JointTarget> hold = task.step(in).target;
     REQUIRE(hold.has_value());
     CHECK(hold->q == measured);
     CHECK(hold->reach_by == hold->stamp);
     t += from_seconds(0.04);
     in.now = t;
-    CHECK_FALSE(task.step(in).has_value());
-    CHECK(task.reset(t).is_ok());
+    CHECK_FALSE(task.step(in).target.has_value());
+    CHECK(task.reset(t).status.is_ok());
     CHECK(task.state() == TaskState::kIdle);
   }
   SECTION("robot fault → FAULT, nothing commanded; abort refused") {
@@ -335,10 +461,10 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
     in.robot = &r;
     t += from_seconds(0.04);
     in.now = t;
-    CHECK_FALSE(task.step(in).has_value());
+    CHECK_FALSE(task.step(in).target.has_value());
     CHECK(task.state() == TaskState::kFault);
-    CHECK_FALSE(task.abort(t).is_ok());
-    CHECK(task.reset(t).is_ok());
+    CHECK_FALSE(task.abort(t).status.is_ok());
+    CHECK(task.reset(t).status.is_ok());
   }
   SECTION("stale robot → hold") {
     RobotState r = ready_state(task.home_joints(), t);
@@ -346,13 +472,15 @@ TEST_CASE("task: transitions, abort from every state holds at the measured posit
     in.robot = &r;
     t += from_seconds(0.04);
     in.now = t;
-    CHECK_FALSE(task.step(in).has_value());
-    CHECK(task.events().back().reason == "robot_stale");
+    const TaskStepResult stepped = task.step(in);
+    CHECK_FALSE(stepped.target.has_value());
+    REQUIRE(stepped.events.size() == 1);
+    CHECK(stepped.events.back().reason == "robot_stale");
   }
   SECTION("abort from FOLLOWING") {
-    REQUIRE(task.abort(t).is_ok());
+    REQUIRE(task.abort(t).status.is_ok());
     CHECK(task.state() == TaskState::kAborted);
-    CHECK(task.start(t).is_ok());  // a new start after an abort
+    CHECK(task.start(t).status.is_ok());  // a new start after an abort
   }
 }
 
@@ -380,7 +508,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
   INFO("needle moved in phase " << task_phase_name(move_in));
 
   Timestamp t = from_seconds(1.0);
-  REQUIRE(task.start(t).is_ok());
+  REQUIRE(task.start(t).status.is_ok());
   Vector3 p_W(0.05, 0.05, 0.035);
   bool moved = false;
   std::optional<JointTarget> last;
@@ -394,7 +522,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
     in.now = t;
     in.robot = &r;
     in.perception = &p;
-    if (std::optional<JointTarget> target = task.step(in)) last = target;
+    if (std::optional<JointTarget> target = task.step(in).target) last = target;
     REQUIRE(task.state() != TaskState::kGrasping);
     if (task.state() == TaskState::kApproaching && task.telemetry().phase == move_in) {
       p_W += Vector3(0.0, 0.012, 0.008);  // 14 mm, as a waypoint move of the assistant
@@ -403,6 +531,7 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
   }
   REQUIRE(moved);
   bool replanned = false;
+  TaskEvents events;
   for (int k = 0; k < 30 && !replanned; ++k) {
     t += from_seconds(0.04);
     p = observe(p_W, t);
@@ -411,12 +540,15 @@ TEST_CASE("task: a needle moved at the pre-grasp or on the final approach is fol
     in.now = t;
     in.robot = &r;
     in.perception = &p;
-    if (std::optional<JointTarget> target = task.step(in)) last = target;
+    TaskStepResult stepped = task.step(in);
+    append_task_events(events, std::move(stepped.events));
+    if (stepped.target) last = stepped.target;
     REQUIRE(task.state() != TaskState::kGrasping);  // closing where the needle was
     replanned = task.state() == TaskState::kFollowing;
   }
   REQUIRE(replanned);
-  CHECK(task.events().back().reason == "needle_moved");
+  REQUIRE_FALSE(events.empty());
+  CHECK(events.back().reason == "needle_moved");
   CHECK(last->jaw_rad == config.grasp.jaw_open_rad);  // backs off with the jaws open
 }
 
