@@ -215,7 +215,8 @@ JointTarget TaskController::make_target(Timestamp now, const JointPositions& q, 
   return t;
 }
 
-std::optional<JointTarget> TaskController::target_for_tip(const Step& s, const Vector3& p_R_tip,
+std::optional<JointTarget> TaskController::target_for_tip(const StepContext& s,
+                                                          const Vector3& p_R_tip,
                                                           const Rotation& R_RT, double jaw_rad,
                                                           double horizon_s) {
   // Commanded in kinematic coordinates: the true tip at p_R_tip is p_R_tip − δ_R in Rk.
@@ -231,7 +232,7 @@ std::optional<JointTarget> TaskController::target_for_tip(const Step& s, const V
   return make_target(s.now, ik->joints, jaw_rad, horizon_s);
 }
 
-std::optional<JointTarget> TaskController::target_on_line(const Step& s,
+std::optional<JointTarget> TaskController::target_on_line(const StepContext& s,
                                                           const LinearTrajectory& line_Rk,
                                                           const Rotation& R_RkT,
                                                           const std::optional<Vector3>& offset_R,
@@ -297,7 +298,7 @@ std::optional<JointTarget> TaskController::step_any(const TaskInput& in, TaskEve
     transition(events, now, task_states::Aborted{.hold_sent = true}, "timeout");
     return make_target(now, q, robot.jaw_measured_js.position_rad, 0.0);
   }
-  const Step ctx{in, now, q, events};
+  const StepContext ctx{in, now, q, events};
   observe(ctx);
   if (auto* st = std::get_if<task_states::Following>(&state_)) return step_following(ctx, *st);
   if (auto* st = std::get_if<task_states::Approaching>(&state_)) {
@@ -308,7 +309,7 @@ std::optional<JointTarget> TaskController::step_any(const TaskInput& in, TaskEve
   return std::nullopt;
 }
 
-void TaskController::observe(const Step& s) {
+void TaskController::observe(const StepContext& s) {
   const TaskInput& in = s.in;
   const bool new_frame =
       in.perception != nullptr && in.perception->capture_stamp != last_perception_stamp_;
@@ -336,7 +337,7 @@ void TaskController::observe(const Step& s) {
   telemetry_.tool_correction_valid = tool_correction_.valid();
 }
 
-std::optional<JointTarget> TaskController::step_following(const Step& s,
+std::optional<JointTarget> TaskController::step_following(const StepContext& s,
                                                           task_states::Following& st) {
   const TaskInput& in = s.in;
   if (!needle_fresh(in)) {
@@ -374,7 +375,8 @@ std::optional<JointTarget> TaskController::step_following(const Step& s,
   return target_for_tip(s, next_R, R_follow_, last_target_.jaw_rad, frame_period_s_);
 }
 
-std::optional<JointTarget> TaskController::retreat(const Step& s, task_states::Following& st) {
+std::optional<JointTarget> TaskController::retreat(const StepContext& s,
+                                                   task_states::Following& st) {
   // Unseen for a while: the tool, hovering where the needle was, may be what hides it from the
   // camera. Move back to the task home along a planned joint trajectory (no perception
   // involved) and wait there; following resumes from wherever the tool is once the needle is
@@ -395,7 +397,7 @@ std::optional<JointTarget> TaskController::retreat(const Step& s, task_states::F
                      last_target_.jaw_rad, frame_period_s_);
 }
 
-std::optional<JointTarget> TaskController::plan_grasp(const Step& s, const Pose& X_RN,
+std::optional<JointTarget> TaskController::plan_grasp(const StepContext& s, const Pose& X_RN,
                                                       const Vector3& p_R_mid) {
   const Result<GraspPlan> plan = planner_.plan(X_RN, tool_correction_.delta_R(), s.q);
   if (!plan) {
@@ -418,7 +420,7 @@ std::optional<JointTarget> TaskController::plan_grasp(const Step& s, const Pose&
   return make_target(s.now, q_next, config_.grasp.jaw_open_rad, frame_period_s_);
 }
 
-std::optional<JointTarget> TaskController::leave_approach(const Step& s, std::string reason,
+std::optional<JointTarget> TaskController::leave_approach(const StepContext& s, std::string reason,
                                                           std::string detail) {
   stationarity_.reset();
   pbvs_.reset();
@@ -426,7 +428,7 @@ std::optional<JointTarget> TaskController::leave_approach(const Step& s, std::st
   return make_target(s.now, s.q, config_.grasp.jaw_open_rad, frame_period_s_);
 }
 
-std::optional<JointTarget> TaskController::step_approaching(const Step& s,
+std::optional<JointTarget> TaskController::step_approaching(const StepContext& s,
                                                             task_states::Approaching& st) {
   const TaskInput& in = s.in;
   const Timestamp now = s.now;
@@ -496,7 +498,7 @@ std::optional<JointTarget> TaskController::step_approaching(const Step& s,
   }
 }
 
-std::optional<JointTarget> TaskController::close_jaws(const Step& s) {
+std::optional<JointTarget> TaskController::close_jaws(const StepContext& s) {
   telemetry_.grasp_closed_at = s.now;
   grasp_verifier_.arm(s.in.perception, telemetry_.plan->X_RN);
   task_states::Grasping next;
@@ -506,7 +508,8 @@ std::optional<JointTarget> TaskController::close_jaws(const Step& s) {
                      config_.motion.jaw_close_s);
 }
 
-std::optional<JointTarget> TaskController::step_grasping(const Step& s, task_states::Grasping& st) {
+std::optional<JointTarget> TaskController::step_grasping(const StepContext& s,
+                                                         task_states::Grasping& st) {
   const Timestamp now = s.now;
   switch (st.phase) {
     case TaskPhase::kClose: {
@@ -540,7 +543,8 @@ std::optional<JointTarget> TaskController::step_grasping(const Step& s, task_sta
   }
 }
 
-std::optional<JointTarget> TaskController::after_verdict(const Step& s, GraspVerdict verdict) {
+std::optional<JointTarget> TaskController::after_verdict(const StepContext& s,
+                                                         GraspVerdict verdict) {
   const Timestamp now = s.now;
   const double period = frame_period_s_;
   switch (verdict) {
@@ -578,7 +582,7 @@ std::optional<JointTarget> TaskController::after_verdict(const Step& s, GraspVer
   return make_target(now, last_target_.q, config_.grasp.jaw_open_rad, config_.motion.jaw_open_s);
 }
 
-std::optional<JointTarget> TaskController::step_returning(const Step& s,
+std::optional<JointTarget> TaskController::step_returning(const StepContext& s,
                                                           task_states::Returning& st) {
   if (st.home.finished(s.now - from_seconds(kSettle_s))) {
     transition(s.events, s.now, task_states::Done{}, "returned");

@@ -164,7 +164,7 @@ class TaskController {
 
  private:
   /// What every state's step sees: the input, the measured joints and where events go.
-  struct Step {
+  struct StepContext {
     const TaskInput& in;
     Timestamp now;
     const JointPositions& q;
@@ -183,25 +183,27 @@ class TaskController {
                   std::string detail = "");
   std::optional<JointTarget> step_any(const TaskInput& in, TaskEvents& events);
   /// The tool loop, stationarity and the tip telemetry for one step.
-  void observe(const Step& s);
+  void observe(const StepContext& s);
   bool needle_fresh(const TaskInput& in) const;
-  std::optional<JointTarget> target_for_tip(const Step& s, const Vector3& p_R_tip,
+  std::optional<JointTarget> target_for_tip(const StepContext& s, const Vector3& p_R_tip,
                                             const Rotation& R_RT, double jaw_rad, double horizon_s);
   JointTarget make_target(Timestamp now, const JointPositions& q, double jaw_rad, double horizon_s);
   /// Target one frame ahead on a straight line in Rk (final approach, lift), orientation held,
   /// shifted by `offset_R` (none: the line as laid out).
-  std::optional<JointTarget> target_on_line(const Step& s, const LinearTrajectory& line_Rk,
+  std::optional<JointTarget> target_on_line(const StepContext& s, const LinearTrajectory& line_Rk,
                                             const Rotation& R_RkT,
                                             const std::optional<Vector3>& offset_R, double jaw_rad);
-  std::optional<JointTarget> step_following(const Step& s, task_states::Following& st);
-  std::optional<JointTarget> retreat(const Step& s, task_states::Following& st);
-  std::optional<JointTarget> plan_grasp(const Step& s, const Pose& X_RN, const Vector3& p_R_mid);
-  std::optional<JointTarget> step_approaching(const Step& s, task_states::Approaching& st);
-  std::optional<JointTarget> leave_approach(const Step& s, std::string reason, std::string detail);
-  std::optional<JointTarget> close_jaws(const Step& s);
-  std::optional<JointTarget> step_grasping(const Step& s, task_states::Grasping& st);
-  std::optional<JointTarget> after_verdict(const Step& s, GraspVerdict verdict);
-  std::optional<JointTarget> step_returning(const Step& s, task_states::Returning& st);
+  std::optional<JointTarget> step_following(const StepContext& s, task_states::Following& st);
+  std::optional<JointTarget> retreat(const StepContext& s, task_states::Following& st);
+  std::optional<JointTarget> plan_grasp(const StepContext& s, const Pose& X_RN,
+                                        const Vector3& p_R_mid);
+  std::optional<JointTarget> step_approaching(const StepContext& s, task_states::Approaching& st);
+  std::optional<JointTarget> leave_approach(const StepContext& s, std::string reason,
+                                            std::string detail);
+  std::optional<JointTarget> close_jaws(const StepContext& s);
+  std::optional<JointTarget> step_grasping(const StepContext& s, task_states::Grasping& st);
+  std::optional<JointTarget> after_verdict(const StepContext& s, GraspVerdict verdict);
+  std::optional<JointTarget> step_returning(const StepContext& s, task_states::Returning& st);
 
   const PsmModel& model_;
   const NeedleModel& needle_;
