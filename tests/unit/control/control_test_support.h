@@ -24,7 +24,7 @@ class RecordingRobotIo final : public RobotIo {
   Status deactivate() override { return Status::ok(); }
   Status read(Timestamp) override { return Status::ok(); }
   Status write(Timestamp) override { return Status::ok(); }
-  const RobotState& state() const override { return state_; }
+  const RobotState& state() const override { return robot_state; }
   RobotIoCounters counters() const override { return {}; }
   Status state_command(StateCommand) override { return Status::ok(); }
   Status servo_jp(const JointPositions& goal) override {
@@ -40,7 +40,7 @@ class RecordingRobotIo final : public RobotIo {
   Status hold() override { return Status::ok(); }
   std::string_view backend() const override { return "recording"; }
 
-  RobotState state_;
+  RobotState robot_state;
   /// servo_jp answers "not enabled" (a backend that has just seen the arm leave ENABLED).
   bool refuse_servo = false;
   std::vector<JointPositions> servo;
