@@ -375,4 +375,22 @@ TEST_CASE("joint stage: interpolates to a fresh target within the velocity limit
   CHECK(jc.stats().limit_clamps > 0);
 }
 
+TEST_CASE("joint stage: the jaw goal is kept within the kinematics' jaw limits", "[joint_stage]") {
+  PsmKinematicsConfig kinematics = psm_model().config();
+  kinematics.jaw_lower_rad = -0.2;
+  kinematics.jaw_upper_rad = 0.5;
+  const PsmModel model(kinematics);
+  JointController stage(model, JointControlConfig{});
+  RecordingRobotIo io;
+  const Timestamp t0 = from_seconds(1.0);
+  const RobotState s = ready_state(kStart, t0);
+  // 400 ms at the default 10 rad/s: far enough for either limit.
+  const JointTarget open = target_at(kStart, t0, t0, 1, 1.2);
+  CHECK(run_ticks(stage, io, s, t0, 400, &open).jaw_setpoint_rad == Approx(0.5));
+  const Timestamp t1 = t0 + 400 * kTick;
+  const JointTarget closed = target_at(kStart, t1, t1, 2, -0.6);
+  CHECK(run_ticks(stage, io, s, t1, 400, &closed).jaw_setpoint_rad == Approx(-0.2));
+  CHECK(io.jaw.back() == Approx(-0.2));
+}
+
 }  // namespace needlepick::control
