@@ -19,7 +19,7 @@ add_library(needlepick_app_lib
   system_config.cc
   track_command.cc)
 target_link_libraries(needlepick_app_lib PUBLIC needlepick_kinematics needlepick_calibration needlepick_robot_io
-  needlepick_firmware_renderer needlepick_evaluation needlepick_server needlepick_data_paths
+  needlepick_sim_render needlepick_sim_backend needlepick_evaluation needlepick_server needlepick_data_paths
   ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_app_lib SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

@@ -13,9 +13,9 @@
 #include "control/task_config.h"
 #include "evaluation/evaluation.h"
 #include "evaluation/report.h"
-#include "firmware_sim/arm_config.h"
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/arm/arm_config.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene_config.h"
 #include "robot_io/robot_io_config.h"
 #include "vision/vision_config.h"
 

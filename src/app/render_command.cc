@@ -14,12 +14,12 @@
 #include "core/config.h"
 #include "core/frames.h"
 #include "core/time.h"
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene.h"
-#include "firmware_sim/scene_config.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene.h"
+#include "firmware_sim/world/scene_config.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "robot_io/robot_io_config.h"
-#include "robot_io/sim_robot_io.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "vision/stereo_rig.h"
 
 namespace needlepick::app {

@@ -19,13 +19,13 @@
 #include "app/system_config.h"
 #include "calibration/transform_file.h"
 #include "control/task_config.h"
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene_config.h"
-#include "firmware_sim/sim_camera.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene_config.h"
+#include "firmware_sim/world/sim_camera.h"
 #include "kinematics/psm_model.h"
 #include "pipeline/realtime_runner.h"
 #include "robot_io/robot_io_factory.h"
-#include "robot_io/sim_robot_io.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "server/foxglove_channels.h"
 #include "server/server.h"
 
@@ -93,6 +93,9 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
   control::TaskConfig task = control::load_task_config(
       files.task.empty() ? control::default_task_config_path(files.config_dir) : files.task);
 
+  // The simulated arm and camera are backends like the real ones, chosen by config.
+  firmware_sim::register_sim_robot_io();
+  firmware_sim::register_sim_camera();
   std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io, files.config_dir);
   const cv::Size image_size(cfg.image_width_px, cfg.image_height_px);
   std::unique_ptr<StereoSource> source = std::move(given_camera);
@@ -115,24 +118,19 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
         !files.scene.empty()     ? files.scene
         : !cam.sim_scene.empty() ? cam.sim_scene
                                  : firmware_sim::default_scene_config_path(files.config_dir);
-    const firmware_sim::SyntheticSourceConfig camera =
-        firmware_sim::load_synthetic_source_config(camera_file, files.config_dir);
-    // The endoscope delivers the calibrated image size (calibration/image_size_px); a camera
-    // file asking for another one is a mismatch, never silently overridden.
-    if ((camera.width_px != 0 || camera.height_px != 0) &&
-        (camera.width_px != cfg.image_width_px || camera.height_px != cfg.image_height_px)) {
-      throw ConfigError(camera_file.string(), "/resolution_px",
-                        std::to_string(camera.width_px) + "x" + std::to_string(camera.height_px) +
-                            " does not match the calibration's image size " +
-                            std::to_string(cfg.image_width_px) + "x" +
-                            std::to_string(cfg.image_height_px) + " (" + cfg.source.string() +
-                            ": field '/calibration/image_size_px')");
-    }
-    const StereoRig true_rig =
-        firmware_sim::rig_for_resolution(StereoRig::load(camera.camera_calibration), image_size);
-    auto sim_camera = std::make_unique<firmware_sim::SimCamera>(
-        firmware_sim::load_scene_config(scene_file), true_rig, camera, cfg.robot_io.sim.seed);
-    firmware_sim::SimCamera* world = sim_camera.get();
+    StereoSourceConfig sc;
+    sc.kind = "sim";
+    sc.sim.renderer_file = camera_file;
+    sc.sim.scene_file = scene_file;
+    sc.sim.config_dir = files.config_dir;
+    sc.sim.seed = cfg.robot_io.sim.seed;
+    // The endoscope delivers the calibrated image size (calibration/image_size_px).
+    sc.sim.width_px = cfg.image_width_px;
+    sc.sim.height_px = cfg.image_height_px;
+    sc.sim.size_origin = cfg.source.string() + ": field '/calibration/image_size_px'";
+    std::unique_ptr<StereoSource> sim_camera = make_stereo_source(sc);
+    auto* world = dynamic_cast<firmware_sim::SimCamera*>(sim_camera.get());
+    if (world == nullptr) throw std::logic_error("make_pipeline: the \"sim\" camera is no SimCamera");
     pc.planes_R = world->planes_R();
     if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) {
       const firmware_sim::SimulatedPsm* arm = &sim->arm();

@@ -9,8 +9,8 @@
 #include "app/cli.h"
 #include "app/system_config.h"
 #include "control/task_config.h"
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene_config.h"
 #include "pipeline/realtime_runner.h"
 #include "vision/vision_config.h"
 

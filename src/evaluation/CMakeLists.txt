@@ -9,5 +9,5 @@ add_library(needlepick_evaluation
   evaluation.cc)
 target_link_libraries(needlepick_evaluation PUBLIC needlepick_control needlepick_robot_io
   needlepick_protocol
-  needlepick_firmware_renderer needlepick_calibration)
+  needlepick_sim_render needlepick_sim_backend needlepick_calibration)
 needlepick_target(needlepick_evaluation)

@@ -28,7 +28,7 @@
 #include <vector>
 
 #include "core/time.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "vision/stereo_source.h"
 
 namespace needlepick::evaluation {

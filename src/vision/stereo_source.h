@@ -136,13 +136,31 @@ struct McapSourceOptions {
   int height_px = 0;
 };
 
+/// Options of the simulated endoscope, the "sim" kind (built by the simulation, which registers
+/// it with register_stereo_source_kind; vision does not implement it).
+struct SimSourceOptions {
+  /// The renderer (camera) file and the scene file of the simulation.
+  std::filesystem::path renderer_file;
+  std::filesystem::path scene_file;
+  /// The shipped configuration, against which the renderer file's own paths are resolved.
+  std::filesystem::path config_dir;
+  /// Seed of the scene's random processes. Default 1.
+  std::uint64_t seed = 1;
+  /// The calibrated per-eye image size the camera must deliver, and where it was configured
+  /// (named in the error when the renderer file asks for another size). Unit: px.
+  int width_px = 0;
+  int height_px = 0;
+  std::string size_origin;
+};
+
 /// Which source to build, as read from the system configuration.
 struct StereoSourceConfig {
-  /// "video", "image_sequence", "mcap", or a kind registered by another module ("synthetic").
+  /// "video", "image_sequence", "mcap", or a kind registered by another module ("sim").
   std::string kind = "video";
   VideoSourceOptions video;
   ImageSequenceOptions image_sequence;
   McapSourceOptions mcap;
+  SimSourceOptions sim;
 };
 
 /// Builders for kinds this library does not implement (the simulated endoscope lives in
@@ -150,8 +168,13 @@ struct StereoSourceConfig {
 using StereoSourceMaker = std::function<std::unique_ptr<StereoSource>(const StereoSourceConfig&)>;
 using StereoSourceMakers = std::map<std::string, StereoSourceMaker, std::less<>>;
 
-/// Builds the configured source; throws std::invalid_argument for an unknown kind and
-/// std::runtime_error when the files or devices cannot be opened.
+/// Adds the kind `kind` to make_stereo_source, replacing one of that name. The simulation
+/// registers "sim" this way. Call it at start-up, before any thread calls make_stereo_source.
+void register_stereo_source_kind(const std::string& kind, StereoSourceMaker maker);
+
+/// Builds the configured source from `extra`, then the registered kinds, then the built-in
+/// ones; throws std::invalid_argument for an unknown kind and std::runtime_error when the files
+/// or devices cannot be opened.
 std::unique_ptr<StereoSource> make_stereo_source(const StereoSourceConfig& config,
                                                  const StereoSourceMakers& extra = {});
 

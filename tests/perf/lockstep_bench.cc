@@ -22,7 +22,7 @@
 #include <numbers>
 #include <string>
 
-#include "robot_io/sim_robot_io.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/shipped_config.h"
 
 using namespace needlepick;

@@ -13,9 +13,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "support/shipped_config.h"
 
 using namespace needlepick;

@@ -1,10 +1,10 @@
-#include "firmware_sim/arm_accuracy.h"
+#include "firmware_sim/arm/arm_accuracy.h"
 
 #include <catch2/catch.hpp>
 #include <stdexcept>
 
 #include "arm_test_support.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/scene_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;

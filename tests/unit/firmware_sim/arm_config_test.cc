@@ -1,4 +1,4 @@
-#include "firmware_sim/arm_config.h"
+#include "firmware_sim/arm/arm_config.h"
 
 #include <catch2/catch.hpp>
 #include <numbers>

@@ -5,8 +5,8 @@
 #include <chrono>
 #include <filesystem>
 
-#include "firmware_sim/arm_config.h"
-#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/arm/arm_config.h"
+#include "firmware_sim/arm/psm_arm.h"
 #include "kinematics/psm_model.h"
 #include "support/shipped_config.h"
 

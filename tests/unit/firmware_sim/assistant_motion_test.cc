@@ -1,4 +1,4 @@
-#include "firmware_sim/assistant_motion.h"
+#include "firmware_sim/world/assistant_motion.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <random>
 #include <stdexcept>
 
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/scene_config.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;

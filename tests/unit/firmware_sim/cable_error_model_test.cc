@@ -1,11 +1,11 @@
-#include "firmware_sim/cable_error_model.h"
+#include "firmware_sim/arm/cable_error_model.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <random>
 
 #include "arm_test_support.h"
-#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/arm/psm_arm.h"
 
 using namespace needlepick;
 using namespace needlepick::firmware_sim;

@@ -4,9 +4,9 @@
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
-#include "firmware_sim/render_sensor.h"
-#include "firmware_sim/render_solids.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/render_sensor.h"
+#include "firmware_sim/world/render_solids.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "render_test_support.h"
 
 using namespace needlepick;

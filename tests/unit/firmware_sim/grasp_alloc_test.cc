@@ -5,8 +5,8 @@
 #include <cmath>
 #include <memory>
 
-#include "firmware_sim/grasp_model.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/grasp_model.h"
+#include "firmware_sim/world/scene_config.h"
 #include "scene_test_support.h"
 #include "support/allocation_counter.h"
 

@@ -1,4 +1,4 @@
-#include "firmware_sim/grasp_model.h"
+#include "firmware_sim/world/grasp_model.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>

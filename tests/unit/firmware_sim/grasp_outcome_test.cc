@@ -1,4 +1,4 @@
-#include "firmware_sim/grasp_outcome.h"
+#include "firmware_sim/world/grasp_outcome.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>

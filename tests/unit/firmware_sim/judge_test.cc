@@ -1,4 +1,4 @@
-#include "firmware_sim/judge.h"
+#include "firmware_sim/arm/judge.h"
 
 #include <catch2/catch.hpp>
 #include <numbers>

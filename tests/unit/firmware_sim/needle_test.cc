@@ -1,4 +1,4 @@
-#include "firmware_sim/needle.h"
+#include "firmware_sim/world/needle.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/arm/psm_arm.h"
 
 #include <atomic>
 #include <catch2/catch.hpp>

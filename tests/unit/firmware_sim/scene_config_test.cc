@@ -1,4 +1,4 @@
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/scene_config.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>

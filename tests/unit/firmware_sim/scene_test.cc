@@ -1,4 +1,4 @@
-#include "firmware_sim/scene.h"
+#include "firmware_sim/world/scene.h"
 
 #include <catch2/catch.hpp>
 #include <chrono>

@@ -6,7 +6,7 @@
 #include <random>
 
 #include "core/frames.h"
-#include "firmware_sim/needle.h"
+#include "firmware_sim/world/needle.h"
 
 namespace needlepick::firmware_sim::testing {
 

@@ -10,9 +10,9 @@ needlepick_add_test(NAME firmware_sim_scene_test
     scene_config_test.cc
     scene_test.cc
     workspace_test.cc
-  LIBS needlepick_firmware_sim
+  LIBS needlepick_sim_world
   LABELS unit)
 needlepick_add_test(NAME firmware_sim_grasp_alloc_test
   SOURCES grasp_alloc_test.cc
-  LIBS needlepick_firmware_sim
+  LIBS needlepick_sim_world
   LABELS unit)

@@ -1,4 +1,4 @@
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/stereo_renderer.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "firmware_sim/render_sensor.h"
+#include "firmware_sim/world/render_sensor.h"
 #include "render_test_support.h"
 #include "support/shipped_config.h"
 

@@ -1,4 +1,4 @@
-#include "firmware_sim/synthetic_stereo_source.h"
+#include "firmware_sim/world/synthetic_stereo_source.h"
 
 #include <catch2/catch.hpp>
 #include <chrono>

@@ -1,4 +1,4 @@
-#include "firmware_sim/workspace.h"
+#include "firmware_sim/world/workspace.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>

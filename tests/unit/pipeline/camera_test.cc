@@ -11,11 +11,11 @@
 
 #include "app/run_command.h"
 #include "app/system_config.h"
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene_config.h"
-#include "firmware_sim/sim_camera.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene_config.h"
+#include "firmware_sim/world/sim_camera.h"
 #include "kinematics/psm_model.h"
-#include "robot_io/sim_robot_io.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 

@@ -1,2 +1,1 @@
-include(sim_tests.cmake)
 include(dvrk_tests.cmake)

@@ -3,4 +3,4 @@
 # Boost's imported targets are directory-scoped; find it again here for the test's UDP peers.
 needlepick_add_test(NAME robot_io_dvrk_test
   SOURCES crtk_json_test.cc dvrk_robot_io_test.cc udp_streamer_test.cc
-  LIBS needlepick_firmware_streamer needlepick_control Boost::headers LABELS unit)
+  LIBS needlepick_sim_streamer needlepick_sim_backend needlepick_control Boost::headers LABELS unit)

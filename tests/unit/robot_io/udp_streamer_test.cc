@@ -4,7 +4,7 @@
 // commands from whoever sends on that socket (bursts, void payloads, state_command ignored),
 // re-targets to the last sender, serves the system streamer's power_on/home/power_off, injects
 // faults repeatably; and the dvrk client drives the real simulated arm through it.
-#include "firmware_sim/udp_streamer.h"
+#include "firmware_sim/streamer/udp_streamer.h"
 
 #include <catch2/catch.hpp>
 #include <chrono>
@@ -17,7 +17,7 @@
 
 #include "robot_io/crtk_json.h"
 #include "robot_io/dvrk_robot_io.h"
-#include "robot_io/sim_robot_io.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/shipped_config.h"
 #include "udp_test_peer.h"
 

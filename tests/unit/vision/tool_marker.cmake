@@ -2,5 +2,5 @@
 # frames of the simulated endoscope, so they need the renderer.
 needlepick_add_test(NAME tool_marker_test
   SOURCES tool_marker_observer_test.cc
-  LIBS needlepick_vision needlepick_firmware_renderer
+  LIBS needlepick_vision needlepick_sim_render
   LABELS unit)

@@ -6,10 +6,10 @@
 #include <limits>
 #include <string>
 
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene.h"
-#include "firmware_sim/scene_config.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene.h"
+#include "firmware_sim/world/scene_config.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "support/shipped_config.h"
 #include "unit/firmware_sim/render_test_support.h"
 

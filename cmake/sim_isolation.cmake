@@ -1,0 +1,61 @@
+# The controller's stages never depend on the simulation: no library defined under src/core,
+# kinematics, vision, robot_io, control or pipeline links, even transitively, a library defined under firmware_sim/
+# (the simulation registers its backends in robot_io's and vision's factories instead).
+# Checked once every target exists (deferred to the end of the top-level directory); a
+# violation fails the configure step naming the chain of links. The include side of the same
+# rule is the test firmware_sim_isolation_test (tests/unit/firmware_sim/sim_isolation_test.cmake).
+function(_needlepick_targets_in dir out)
+  get_property(targets DIRECTORY "${dir}" PROPERTY BUILDSYSTEM_TARGETS)
+  get_property(subdirs DIRECTORY "${dir}" PROPERTY SUBDIRECTORIES)
+  foreach(sub IN LISTS subdirs)
+    _needlepick_targets_in("${sub}" more)
+    list(APPEND targets ${more})
+  endforeach()
+  set(${out} ${targets} PARENT_SCOPE)
+endfunction()
+
+# Sets `out` to the first chain "a -> b -> ..." from `target` to a firmware_sim library, or "".
+function(_needlepick_sim_chain target seen out)
+  set(${out} "" PARENT_SCOPE)
+  if(NOT TARGET "${target}" OR "${target}" IN_LIST seen)
+    return()
+  endif()
+  get_target_property(imported "${target}" IMPORTED)
+  if(imported)
+    return()
+  endif()
+  get_target_property(dir "${target}" SOURCE_DIR)
+  cmake_path(IS_PREFIX CMAKE_SOURCE_DIR "${dir}" NORMALIZE inside_tree)
+  file(RELATIVE_PATH rel "${CMAKE_SOURCE_DIR}" "${dir}")
+  if(inside_tree AND rel MATCHES "^firmware_sim(/|$)")
+    set(${out} "${target}" PARENT_SCOPE)
+    return()
+  endif()
+  list(APPEND seen "${target}")
+  get_target_property(links "${target}" LINK_LIBRARIES)
+  get_target_property(interface "${target}" INTERFACE_LINK_LIBRARIES)
+  foreach(link IN LISTS links interface)
+    if(link AND NOT link MATCHES "NOTFOUND$")
+      _needlepick_sim_chain("${link}" "${seen}" chain)
+      if(chain)
+        set(${out} "${target} -> ${chain}" PARENT_SCOPE)
+        return()
+      endif()
+    endif()
+  endforeach()
+endfunction()
+
+function(needlepick_check_sim_isolation)
+  foreach(stage IN ITEMS core kinematics vision robot_io control pipeline)
+    _needlepick_targets_in("${CMAKE_SOURCE_DIR}/src/${stage}" targets)
+    foreach(target IN LISTS targets)
+      _needlepick_sim_chain("${target}" "" chain)
+      if(chain)
+        message(FATAL_ERROR "src/${stage} must not depend on the simulation (firmware_sim/), "
+                            "but links it: ${chain}")
+      endif()
+    endforeach()
+  endforeach()
+endfunction()
+
+cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL needlepick_check_sim_isolation)
