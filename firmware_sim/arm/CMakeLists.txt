@@ -4,7 +4,8 @@ add_library(needlepick_sim_arm
   arm_config.cc
   cable_error_model.cc
   judge.cc
-  psm_arm.cc)
+  psm_arm.cc
+  psm_arm_crtk.cc)
 target_include_directories(needlepick_sim_arm PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(needlepick_sim_arm PUBLIC needlepick_robot_io_api needlepick_kinematics)
 needlepick_target(needlepick_sim_arm)

@@ -1,6 +1,6 @@
 # The sawSocketStreamer emulation (needlepick_sim_streamer: any RobotIo behind the dVRK's UDP
 # protocol) and the firmware_sim executable (the sim backend behind it).
-add_library(needlepick_sim_streamer udp_streamer.cc)
+add_library(needlepick_sim_streamer streamer_config.cc udp_streamer.cc)
 target_include_directories(needlepick_sim_streamer PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(needlepick_sim_streamer
   PUBLIC needlepick_robot_io_api

@@ -30,10 +30,10 @@
 #include "core/config.h"
 #include "firmware_sim/arm/arm_accuracy.h"
 #include "firmware_sim/arm/arm_config.h"
-#include "firmware_sim/world/scene_config.h"
-#include "firmware_sim/streamer/udp_streamer.h"
-#include "robot_io/robot_io_config.h"
 #include "firmware_sim/backend/sim_robot_io.h"
+#include "firmware_sim/streamer/udp_streamer.h"
+#include "firmware_sim/world/scene_config.h"
+#include "robot_io/robot_io_config.h"
 
 namespace {
 

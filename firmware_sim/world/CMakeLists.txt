@@ -3,6 +3,7 @@
 # and its config; depends on core and kinematics only.
 add_library(needlepick_sim_world
   assistant_motion.cc
+  grasp_contact.cc
   grasp_model.cc
   grasp_outcome.cc
   needle.cc
@@ -20,6 +21,7 @@ find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 add_library(needlepick_sim_render
   render_config.cc
   render_raycast.cc
+  render_scene.cc
   render_sensor.cc
   render_solids.cc
   sim_camera.cc
