@@ -6,5 +6,6 @@ needlepick_add_test(NAME firmware_sim_renderer_test
     stereo_renderer_test.cc
     camera_effects_test.cc
     synthetic_stereo_source_test.cc
+    sim_camera_test.cc
   LIBS needlepick_sim_render
   LABELS unit)

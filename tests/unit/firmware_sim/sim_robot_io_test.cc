@@ -10,6 +10,8 @@
 #include <new>
 #include <numbers>
 
+#include "core/config.h"
+#include "robot_io/robot_io_factory.h"
 #include "support/allocation_counter.h"
 #include "support/shipped_config.h"
 
@@ -389,4 +391,30 @@ TEST_CASE("The sim backend's judge watches the scene's workspace boards", "[robo
   for (const auto& h : io->judge().config().workspace_planes) below_a_board |= h.contains(p_R_tip);
   REQUIRE(below_a_board);  // the default scene puts the floor within the insertion stroke
   CHECK(io->judge().count(firmware_sim::JudgeEventKind::kWorkspace) >= 1);
+}
+
+TEST_CASE("make_robot_io builds the sim backend once the simulation registered it",
+          "[robot_io][sim]") {
+  RobotIoConfig cfg;
+  cfg.backend = "ros2";
+  try {
+    (void)make_robot_io(cfg, shipped_config_dir());
+    FAIL("an unknown backend was built");
+  } catch (const ConfigError& e) {
+    const std::string what = e.what();
+    CHECK(what.find("/robot_io/backend") != std::string::npos);
+    CHECK(what.find("'ros2'") != std::string::npos);
+    CHECK(what.find("dvrk") != std::string::npos);
+  }
+  firmware_sim::register_sim_robot_io();
+  firmware_sim::register_sim_robot_io();  // a second registration changes nothing
+  const std::vector<std::string> backends = robot_io_backends();
+  CHECK(backends == std::vector<std::string>{"dvrk", "sim"});
+  cfg.backend = "sim";
+  cfg.sim.seed = 5;
+  const std::unique_ptr<RobotIo> io = make_robot_io(cfg, shipped_config_dir());
+  REQUIRE(io != nullptr);
+  CHECK(io->backend() == "sim");
+  CHECK(dynamic_cast<SimRobotIo*>(io.get()) != nullptr);
+  CHECK(io->configure());
 }
