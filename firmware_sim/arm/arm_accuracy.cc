@@ -142,7 +142,8 @@ nlohmann::json arm_error_to_json(const ArmErrorConfig& e) {
             {"wrist_yaw_std", e.jaw_coupling.wrist_yaw_std}}}};
 }
 
-nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config, const SceneConfig& scene,
+nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
+                                    const firmware_sim::SceneConfig& scene,
                                     const ArmAccuracyOptions& options) {
   if (options.poses < 3) throw std::invalid_argument("arm accuracy: needs at least 3 poses");
   ArmDriver driver(config, options.seed);
@@ -150,7 +151,7 @@ nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config, const Scene
   const PsmModel& model = arm.model();
   const double jaw_tip_offset_m = model.config().jaw_tip_offset_m;
 
-  const WaypointConfig& box = scene.assistant.waypoints;
+  const firmware_sim::WaypointConfig& box = scene.assistant.waypoints;
   const Vector3 lo_W(box.box_min_W.x() - kWorkspaceMargin_m, box.box_min_W.y() - kWorkspaceMargin_m,
                      std::max(kFloorClearance_m, box.box_min_W.z() - kWorkspaceMargin_m));
   const Vector3 hi_W = box.box_max_W + Vector3::Constant(kWorkspaceMargin_m);

@@ -27,7 +27,8 @@ struct ArmAccuracyOptions {
 /// registration (frame R), hysteresis_loop_width_mm {mean, median, p95, max}, the registration
 /// and the configuration used. Throws std::runtime_error when the arm faults or fewer than
 /// three poses are reachable, std::invalid_argument for poses < 3.
-nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config, const SceneConfig& scene,
+nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
+                                    const firmware_sim::SceneConfig& scene,
                                     const ArmAccuracyOptions& options);
 
 /// The error-model section of the arm config as JSON (the file's "arm.error" layout).
