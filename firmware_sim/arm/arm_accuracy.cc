@@ -12,7 +12,7 @@
 #include "firmware_sim/arm/psm_arm.h"
 #include "kinematics/psm_model.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 namespace {
 
 constexpr double kMmPerM = 1000.0;
@@ -143,7 +143,7 @@ nlohmann::json arm_error_to_json(const ArmErrorConfig& e) {
 }
 
 nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
-                                    const firmware_sim::SceneConfig& scene,
+                                    const sim_world::SceneConfig& scene,
                                     const ArmAccuracyOptions& options) {
   if (options.poses < 3) throw std::invalid_argument("arm accuracy: needs at least 3 poses");
   ArmDriver driver(config, options.seed);
@@ -151,7 +151,7 @@ nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
   const PsmModel& model = arm.model();
   const double jaw_tip_offset_m = model.config().jaw_tip_offset_m;
 
-  const firmware_sim::WaypointConfig& box = scene.assistant.waypoints;
+  const sim_world::WaypointConfig& box = scene.assistant.waypoints;
   const Vector3 lo_W(box.box_min_W.x() - kWorkspaceMargin_m, box.box_min_W.y() - kWorkspaceMargin_m,
                      std::max(kFloorClearance_m, box.box_min_W.z() - kWorkspaceMargin_m));
   const Vector3 hi_W = box.box_max_W + Vector3::Constant(kWorkspaceMargin_m);
@@ -252,4 +252,4 @@ nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
             {"arm_error", arm_error_to_json(config.arm.error)}}}};
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

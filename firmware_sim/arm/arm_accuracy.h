@@ -11,7 +11,7 @@
 #include "firmware_sim/arm/arm_config.h"
 #include "firmware_sim/world/scene_config.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 struct ArmAccuracyOptions {
   /// Tool poses to visit (each approached from below and from above). Default 27.
@@ -28,10 +28,10 @@ struct ArmAccuracyOptions {
 /// and the configuration used. Throws std::runtime_error when the arm faults or fewer than
 /// three poses are reachable, std::invalid_argument for poses < 3.
 nlohmann::json measure_arm_accuracy(const FirmwareSimConfig& config,
-                                    const firmware_sim::SceneConfig& scene,
+                                    const sim_world::SceneConfig& scene,
                                     const ArmAccuracyOptions& options);
 
 /// The error-model section of the arm config as JSON (the file's "arm.error" layout).
 nlohmann::json arm_error_to_json(const ArmErrorConfig& error);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

@@ -4,7 +4,7 @@
 #include <numbers>
 #include <stdexcept>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 namespace {
 
 constexpr double kDeg = std::numbers::pi / 180.0;
@@ -332,4 +332,4 @@ FirmwareSimConfig load_firmware_sim_config(const std::filesystem::path& path,
   return parse_firmware_sim_config(doc, path.string(), path.parent_path(), config_dir);
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

@@ -17,7 +17,7 @@
 #include "core/joints.h"
 #include "kinematics/psm_kinematics_config.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 /// Axes of the simulated arm: the six PSM joints in dVRK order, then the jaw.
 inline constexpr int kArmAxisCount = kPsmJointCount + 1;
@@ -283,4 +283,4 @@ PsmKinematicsConfig load_arm_kinematics(const ArmConfig& arm);
 void check_arm_against_kinematics(const ArmConfig& arm, const PsmKinematicsConfig& kinematics,
                                   const std::string& file);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

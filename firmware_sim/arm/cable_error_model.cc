@@ -3,7 +3,7 @@
 #include <cstdint>
 #include <random>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 namespace {
 
 // Indices of the EndoWrist joints whose cables share the jaw's (kAxisNames).
@@ -82,4 +82,4 @@ JointPositions CableErrorModel::true_joints(const AxisVector& motor, const AxisV
   return JointPositions(q);
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

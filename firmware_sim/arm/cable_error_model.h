@@ -11,7 +11,7 @@
 #include "firmware_sim/arm/arm_config.h"
 #include "kinematics/psm_model.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 /// A play (backlash) operator: the output follows the input only once the input has moved more
 /// than half the width away from it, so the same input gives outputs `width` apart when reached
@@ -77,4 +77,4 @@ class CableErrorModel {
   std::array<PlayOperator, kPsmJointCount> play_{};
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

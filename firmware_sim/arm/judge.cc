@@ -6,7 +6,7 @@
 #include <cstdio>
 #include <numeric>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 std::string_view judge_event_kind_name(JudgeEventKind kind) {
   switch (kind) {
@@ -137,4 +137,4 @@ void Judge::reset() {
   std::fill(inside_.begin(), inside_.end(), 0);
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

@@ -13,7 +13,7 @@
 #include "core/time.h"
 #include "firmware_sim/arm/arm_config.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 /// What kind of unsafe thing happened.
 enum class JudgeEventKind {
@@ -109,4 +109,4 @@ class Judge {
   std::vector<char> inside_;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

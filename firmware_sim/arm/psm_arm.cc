@@ -5,7 +5,7 @@
 #include <cstdio>
 #include <limits>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 namespace {
 
 constexpr std::int64_t kNanosPerSecond = 1'000'000'000;
@@ -395,4 +395,4 @@ void SimulatedPsm::refresh_operating_state() {
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

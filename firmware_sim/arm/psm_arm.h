@@ -22,7 +22,7 @@
 #include "kinematics/psm_model.h"
 #include "robot_io/robot_io.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 /// A straight line in joint space from rest to rest with a trapezoidal speed profile: the
 /// time-optimal such motion under per-axis velocity and acceleration limits (the axis that
@@ -231,4 +231,4 @@ class SimulatedPsm {
   std::string last_warning_;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

@@ -7,7 +7,7 @@
 #include <cstdio>
 #include <string>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_arm {
 
 void SimulatedPsm::keep_alive() { last_message_time_ = now_; }
 
@@ -257,4 +257,4 @@ Pose SimulatedPsm::true_measured_cp() const { return model_.forward(true_joints(
 
 Pose SimulatedPsm::true_tool_tip() const { return model_.forward_tool_tip(true_joints()); }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_arm

@@ -7,12 +7,11 @@
 #include <cmath>
 #include <string>
 
-namespace needlepick {
+namespace needlepick::sim_backend {
 
-using firmware_sim::ArmPhase;
+using sim_arm::ArmPhase;
 
-SimRobotIo::SimRobotIo(const firmware_sim::FirmwareSimConfig& config, PsmModel model,
-                       std::uint64_t seed)
+SimRobotIo::SimRobotIo(const sim_arm::FirmwareSimConfig& config, PsmModel model, std::uint64_t seed)
     : arm_(config.arm, config.judge, std::move(model), seed) {
   state_.stale = true;
 }
@@ -141,7 +140,7 @@ Status SimRobotIo::write(Timestamp now) {
 Status SimRobotIo::motion_allowed(std::string_view command) const {
   if (arm_.phase() != ArmPhase::kEnabled || !arm_.is_homed()) {
     return {StatusCode::kFault, std::string(command) + " needs the arm ENABLED and homed (it is " +
-                                    std::string(firmware_sim::arm_phase_name(arm_.phase())) +
+                                    std::string(sim_arm::arm_phase_name(arm_.phase())) +
                                     (arm_.is_homed() ? ")" : ", not homed)")};
   }
   return Status::ok();
@@ -190,8 +189,8 @@ Status SimRobotIo::move_jp(const JointPositions& goal) {
 Status SimRobotIo::hold() {
   const ArmPhase p = arm_.phase();
   if (p != ArmPhase::kEnabled && p != ArmPhase::kHoming && p != ArmPhase::kPaused) {
-    return {StatusCode::kFault, "hold needs the arm powered (it is " +
-                                    std::string(firmware_sim::arm_phase_name(p)) + ")"};
+    return {StatusCode::kFault,
+            "hold needs the arm powered (it is " + std::string(sim_arm::arm_phase_name(p)) + ")"};
   }
   pending_motion_ = MotionKind::kHold;
   return Status::ok();
@@ -201,19 +200,18 @@ std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg,
                                               const std::filesystem::path& config_dir) {
   const std::filesystem::path file =
       cfg.config_file.empty() ? default_firmware_sim_config_path(config_dir) : cfg.config_file;
-  return make_sim_robot_io(firmware_sim::load_firmware_sim_config(file, config_dir), file,
-                           cfg.seed);
+  return make_sim_robot_io(sim_arm::load_firmware_sim_config(file, config_dir), file, cfg.seed);
 }
 
-std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,
+std::unique_ptr<SimRobotIo> make_sim_robot_io(sim_arm::FirmwareSimConfig config,
                                               const std::filesystem::path& file,
                                               std::uint64_t seed) {
   if (!config.scene_file.empty()) {
     // The judge watches the workspace boards: the tool tip must never go through them.
-    const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(config.scene_file);
-    const firmware_sim::Workspace workspace(scene.workspace);
-    for (const firmware_sim::WorkspacePlane& board : workspace.planes_in(scene.X_RW)) {
-      firmware_sim::ForbiddenHalfSpace h;
+    const sim_world::SceneConfig scene = sim_world::load_scene_config(config.scene_file);
+    const sim_world::Workspace workspace(scene.workspace);
+    for (const sim_world::WorkspacePlane& board : workspace.planes_in(scene.X_RW)) {
+      sim_arm::ForbiddenHalfSpace h;
       h.p_R_point = board.point();
       h.n_R_outward = board.normal();
       h.u_R = board.X_AB.linear().col(0);
@@ -223,16 +221,16 @@ std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig co
       config.judge.workspace_planes.push_back(h);
     }
   }
-  const PsmKinematicsConfig kinematics = firmware_sim::load_arm_kinematics(config.arm);
-  firmware_sim::check_arm_against_kinematics(config.arm, kinematics, file.string());
+  const PsmKinematicsConfig kinematics = sim_arm::load_arm_kinematics(config.arm);
+  sim_arm::check_arm_against_kinematics(config.arm, kinematics, file.string());
   return std::make_unique<SimRobotIo>(config, PsmModel(kinematics), seed);
 }
 
-void firmware_sim::register_sim_robot_io() {
+void register_sim_robot_io() {
   register_robot_io_backend(
       "sim",
       [](const RobotIoConfig& cfg, const std::filesystem::path& config_dir)
           -> std::unique_ptr<RobotIo> { return make_sim_robot_io(cfg.sim, config_dir); });
 }
 
-}  // namespace needlepick
+}  // namespace needlepick::sim_backend

@@ -18,7 +18,7 @@
 #include "robot_io/robot_io.h"
 #include "robot_io/robot_io_config.h"
 
-namespace needlepick {
+namespace needlepick::sim_backend {
 
 /// RobotIo over an in-process SimulatedPsm.
 ///
@@ -39,7 +39,7 @@ namespace needlepick {
 /// first, then the motion and jaw commands.
 class SimRobotIo final : public RobotIo {
  public:
-  SimRobotIo(const firmware_sim::FirmwareSimConfig& config, PsmModel model, std::uint64_t seed);
+  SimRobotIo(const sim_arm::FirmwareSimConfig& config, PsmModel model, std::uint64_t seed);
 
   Status configure() override;
   Status activate() override;
@@ -60,10 +60,10 @@ class SimRobotIo final : public RobotIo {
   std::string_view backend() const override { return "sim"; }
 
   /// The simulated arm, for tests, the scene and the standalone firmware_sim.
-  firmware_sim::SimulatedPsm& arm() { return arm_; }
-  const firmware_sim::SimulatedPsm& arm() const { return arm_; }
-  firmware_sim::Judge& judge() { return arm_.judge(); }
-  const firmware_sim::Judge& judge() const { return arm_.judge(); }
+  sim_arm::SimulatedPsm& arm() { return arm_; }
+  const sim_arm::SimulatedPsm& arm() const { return arm_; }
+  sim_arm::Judge& judge() { return arm_.judge(); }
+  const sim_arm::Judge& judge() const { return arm_.judge(); }
 
  private:
   enum class Lifecycle { kUnconfigured, kInactive, kActive };
@@ -75,7 +75,7 @@ class SimRobotIo final : public RobotIo {
   void refresh_state(Timestamp now);
   Status motion_allowed(std::string_view command) const;
 
-  firmware_sim::SimulatedPsm arm_;
+  sim_arm::SimulatedPsm arm_;
   Lifecycle lifecycle_ = Lifecycle::kUnconfigured;
   bool clock_started_ = false;
 
@@ -96,17 +96,13 @@ class SimRobotIo final : public RobotIo {
 std::unique_ptr<SimRobotIo> make_sim_robot_io(const SimRobotIoConfig& cfg,
                                               const std::filesystem::path& config_dir);
 /// Same from an already loaded (and possibly modified) config; `file` names it in errors.
-std::unique_ptr<SimRobotIo> make_sim_robot_io(firmware_sim::FirmwareSimConfig config,
+std::unique_ptr<SimRobotIo> make_sim_robot_io(sim_arm::FirmwareSimConfig config,
                                               const std::filesystem::path& file,
                                               std::uint64_t seed);
-
-namespace firmware_sim {
 
 /// Registers the `sim` backend (make_sim_robot_io of the "robot_io"/"sim" section) in
 /// make_robot_io. Programs that offer the simulated arm call it once at start-up, before any
 /// thread calls make_robot_io; calling it again changes nothing.
 void register_sim_robot_io();
 
-}  // namespace firmware_sim
-
-}  // namespace needlepick
+}  // namespace needlepick::sim_backend

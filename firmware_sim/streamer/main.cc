@@ -98,7 +98,7 @@ static_assert(std::atomic<bool>::is_always_lock_free);
 extern "C" void on_signal(int) { g_stop.store(true); }
 
 struct Options {
-  needlepick::UdpStreamerConfig streamer;
+  needlepick::sim_streamer::UdpStreamerConfig streamer;
   std::filesystem::path arm_file;
   std::filesystem::path system_file;
   needlepick::SimRobotIoConfig sim;
@@ -179,7 +179,7 @@ int print_error(std::string_view code, const std::string& message, int exit_code
   return exit_code;
 }
 
-nlohmann::json summary(const needlepick::UdpStreamerCounters& c, double uptime_s) {
+nlohmann::json summary(const needlepick::sim_streamer::UdpStreamerCounters& c, double uptime_s) {
   return {{"datagrams_received", c.datagrams_received},
           {"commands_applied", c.commands_applied},
           {"commands_refused", c.commands_refused},
@@ -209,25 +209,26 @@ int run(const Options& o) {
   if (sim.config_file.empty()) {
     sim.config_file = needlepick::default_firmware_sim_config_path(config_dir);
   }
-  std::unique_ptr<needlepick::SimRobotIo> robot = needlepick::make_sim_robot_io(sim, config_dir);
+  std::unique_ptr<needlepick::sim_backend::SimRobotIo> robot =
+      needlepick::sim_backend::make_sim_robot_io(sim, config_dir);
   if (Status s = robot->configure(); !s) {
     return print_error(needlepick::status_slug(s.code()), "configure: " + s.message(), 1);
   }
   if (Status s = robot->activate(); !s) {
     return print_error(needlepick::status_slug(s.code()), "activate: " + s.message(), 1);
   }
-  needlepick::UdpStreamerConfig streamer_cfg = o.streamer;
-  streamer_cfg.arm = needlepick::load_streamer_config(o.arm_file);
+  needlepick::sim_streamer::UdpStreamerConfig streamer_cfg = o.streamer;
+  streamer_cfg.arm = needlepick::sim_streamer::load_streamer_config(o.arm_file);
   if (!o.system_file.empty()) {
-    streamer_cfg.system = needlepick::load_streamer_config(o.system_file);
+    streamer_cfg.system = needlepick::sim_streamer::load_streamer_config(o.system_file);
   }
-  std::unique_ptr<needlepick::UdpStreamer> streamer_owner;
+  std::unique_ptr<needlepick::sim_streamer::UdpStreamer> streamer_owner;
   try {
-    streamer_owner = std::make_unique<needlepick::UdpStreamer>(*robot, streamer_cfg);
+    streamer_owner = std::make_unique<needlepick::sim_streamer::UdpStreamer>(*robot, streamer_cfg);
   } catch (const std::invalid_argument& e) {
     return print_error("config", o.arm_file.string() + ": " + e.what(), 1);
   }
-  needlepick::UdpStreamer& streamer = *streamer_owner;
+  needlepick::sim_streamer::UdpStreamer& streamer = *streamer_owner;
   if (Status s = streamer.open(); !s) {
     return print_error(needlepick::status_slug(s.code()), s.message(), 1);
   }
@@ -296,7 +297,7 @@ namespace {
 
 struct AccuracyOptions {
   std::filesystem::path config_file;
-  needlepick::firmware_sim::ArmAccuracyOptions run;
+  needlepick::sim_arm::ArmAccuracyOptions run;
   bool help = false;
 };
 
@@ -327,16 +328,18 @@ AccuracyOptions parse_accuracy_options(const std::vector<std::string_view>& args
 }
 
 int run_accuracy(const AccuracyOptions& o) {
-  namespace fs_sim = needlepick::firmware_sim;
+  namespace sim_arm = needlepick::sim_arm;
+  namespace sim_world = needlepick::sim_world;
   const std::filesystem::path& config_dir = needlepick::app::data_paths().config;
   const std::filesystem::path file = o.config_file.empty()
                                          ? needlepick::default_firmware_sim_config_path(config_dir)
                                          : o.config_file;
-  const fs_sim::FirmwareSimConfig config = fs_sim::load_firmware_sim_config(file, config_dir);
-  const std::filesystem::path scene_file =
-      config.scene_file.empty() ? fs_sim::default_scene_config_path(config_dir) : config.scene_file;
-  const fs_sim::SceneConfig scene = fs_sim::load_scene_config(scene_file);
-  nlohmann::json out = fs_sim::measure_arm_accuracy(config, scene, o.run);
+  const sim_arm::FirmwareSimConfig config = sim_arm::load_firmware_sim_config(file, config_dir);
+  const std::filesystem::path scene_file = config.scene_file.empty()
+                                               ? sim_world::default_scene_config_path(config_dir)
+                                               : config.scene_file;
+  const sim_world::SceneConfig scene = sim_world::load_scene_config(scene_file);
+  nlohmann::json out = sim_arm::measure_arm_accuracy(config, scene, o.run);
   out["config"]["file"] = file.string();
   out["config"]["scene_file"] = scene_file.string();
   std::cout << out.dump() << std::endl;

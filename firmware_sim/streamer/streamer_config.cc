@@ -5,7 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
-namespace needlepick {
+namespace needlepick::sim_streamer {
 namespace {
 
 using nlohmann::json;
@@ -89,4 +89,4 @@ StreamerConfig load_streamer_config(const std::filesystem::path& file) {
   return parse_streamer_config(text.str(), file.string());
 }
 
-}  // namespace needlepick
+}  // namespace needlepick::sim_streamer

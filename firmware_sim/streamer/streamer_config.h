@@ -6,7 +6,7 @@
 #include <string_view>
 #include <vector>
 
-namespace needlepick {
+namespace needlepick::sim_streamer {
 
 /// One sawSocketStreamer configuration file, in upstream's format.
 struct StreamerConfig {
@@ -30,4 +30,4 @@ struct StreamerConfig {
 StreamerConfig parse_streamer_config(std::string_view text, const std::string& source);
 StreamerConfig load_streamer_config(const std::filesystem::path& file);
 
-}  // namespace needlepick
+}  // namespace needlepick::sim_streamer

@@ -14,7 +14,7 @@
 #include "robot_io/crtk_json.h"
 #include "robot_io/udp_support.h"
 
-namespace needlepick {
+namespace needlepick::sim_streamer {
 namespace {
 
 namespace asio = udp_support::asio;
@@ -523,4 +523,4 @@ Status UdpStreamer::step(Timestamp now) {
   return result;
 }
 
-}  // namespace needlepick
+}  // namespace needlepick::sim_streamer

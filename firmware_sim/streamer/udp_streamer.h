@@ -43,7 +43,7 @@
 #include "firmware_sim/streamer/streamer_config.h"
 #include "robot_io/robot_io.h"
 
-namespace needlepick {
+namespace needlepick::sim_streamer {
 
 struct StreamerFaults {
   /// Each a probability in [0, 1] per sent datagram. Default 0.
@@ -155,4 +155,4 @@ class UdpStreamer {
   RobotState last_powered_;
 };
 
-}  // namespace needlepick
+}  // namespace needlepick::sim_streamer

@@ -8,7 +8,7 @@
 #include <string>
 #include <utility>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
@@ -271,4 +271,4 @@ MotionSample AssistantMotion::sample(Timestamp t) {
   return out;
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

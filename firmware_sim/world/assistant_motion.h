@@ -23,7 +23,7 @@
 #include "core/frames.h"
 #include "core/time.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 enum class MotionScript { kHold, kWaypoints, kKeyframes };
 
@@ -182,4 +182,4 @@ class AssistantMotion {
   int transitions_ = 0;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

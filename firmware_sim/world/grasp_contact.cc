@@ -6,7 +6,7 @@
 #include <cmath>
 #include <limits>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 using grasp_contact::anchor_load;
@@ -281,4 +281,4 @@ FingerPush push_out_of_fingers(const Needle& needle, const JawConfig& jaw, doubl
   return out;
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -9,7 +9,7 @@
 #include "firmware_sim/world/grasp_model.h"
 #include "firmware_sim/world/needle.h"
 
-namespace needlepick::firmware_sim::grasp_contact {
+namespace needlepick::sim_world::grasp_contact {
 
 // Penetrations below this count as touching. Unit: m.
 inline constexpr double kTouch_m = 1e-9;
@@ -48,4 +48,4 @@ Eigen::Matrix2d hinge_plane_stiffness(const NeedleAnchor& anchor, const Vector3&
 std::optional<Pose> seat_needle(const Needle& needle, const Pose& X_TN, double s, double z_seat,
                                 const std::optional<NeedleAnchor>& anchor);
 
-}  // namespace needlepick::firmware_sim::grasp_contact
+}  // namespace needlepick::sim_world::grasp_contact

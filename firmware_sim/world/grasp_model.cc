@@ -9,7 +9,7 @@
 
 #include "firmware_sim/world/grasp_contact.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 using grasp_contact::anchor_load;
@@ -391,4 +391,4 @@ std::optional<GraspEvent> GraspModel::update(Timestamp now, const Pose& X_WT, do
   return GraspEvent{GraspEventType::kReleased, report};
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

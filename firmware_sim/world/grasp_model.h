@@ -46,7 +46,7 @@
 #include "core/time.h"
 #include "firmware_sim/world/needle.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 struct JawConfig {
   /// Length of the fingers, hinge to tip (Large Needle Driver: about 10 mm). Unit: m.
@@ -260,4 +260,4 @@ class GraspModel {
   int collisions_total_ = 0;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 std::string_view grasp_outcome_slug(GraspOutcome outcome) {
   switch (outcome) {
@@ -54,4 +54,4 @@ GraspAssessment assess_grasp(const GraspReport& report, const PlannedGrasp& plan
   return a;
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

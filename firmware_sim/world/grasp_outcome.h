@@ -8,7 +8,7 @@
 #include "core/frames.h"
 #include "firmware_sim/world/grasp_model.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 enum class GraspOutcome { kSutureReady, kGrasped, kMissedNear, kMissedFar };
 
@@ -57,4 +57,4 @@ struct GraspAssessment {
 GraspAssessment assess_grasp(const GraspReport& report, const PlannedGrasp& plan,
                              const OutcomeThresholds& thresholds = {});
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

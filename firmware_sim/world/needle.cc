@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <string>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 void validate(const NeedleConfig& c) {
   if (!(c.arc_fraction > 0.0 && c.arc_fraction <= 1.0)) {
@@ -116,4 +116,4 @@ std::array<Vector3, kMarkerCount> Needle::marker_centres(const Pose& X_AN) const
           X_AN * marker_centre(MarkerId::kTail)};
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -19,7 +19,7 @@
 
 #include "core/frames.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 inline constexpr std::size_t kMarkerCount = 3;
 
@@ -118,4 +118,4 @@ class Needle {
   double arc_angle_ = 0.0;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

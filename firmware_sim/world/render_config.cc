@@ -4,7 +4,7 @@
 #include <stdexcept>
 #include <string>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 void require(bool ok, const std::string& field, const std::string& problem) {
@@ -263,4 +263,4 @@ std::filesystem::path default_camera_calibration_path(const std::filesystem::pat
   return config_dir / "cameras" / "sim_endoscope.yaml";
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -15,7 +15,7 @@
 
 #include "core/config.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// Reflectance of a surface in BGR, each in [0, 1] (OpenCV channel order).
 using AlbedoBgr = std::array<double, 3>;
@@ -221,4 +221,4 @@ SyntheticSourceConfig parse_synthetic_source_config(ConfigReader& root,
 SyntheticSourceConfig load_synthetic_source_config(const std::filesystem::path& path,
                                                    const std::filesystem::path& config_dir);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <limits>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 EyeRays::EyeRays(const StereoRig& rig, Eye eye) : size_(rig.image_size()) {
   // One node beyond every edge so that sub-samples at the border interpolate, never
@@ -194,4 +194,4 @@ void raycast_boards(const EyeRays& rays, const std::vector<RayBoard>& boards, co
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

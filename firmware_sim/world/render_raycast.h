@@ -11,7 +11,7 @@
 #include "core/frames.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// Normalised viewing rays (x/z, y/z) of one eye over its distorted image, sampled on a grid
 /// and interpolated bilinearly (the undistortion is smooth, so the interpolation error is far
@@ -69,4 +69,4 @@ struct RayLight {
 void raycast_boards(const EyeRays& rays, const std::vector<RayBoard>& boards, const RayLight& light,
                     const cv::Vec3d& background_bgr, int supersampling, cv::Mat& out);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

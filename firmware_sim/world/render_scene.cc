@@ -6,7 +6,7 @@
 
 #include "firmware_sim/world/stereo_renderer_impl.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 constexpr int kBandSamples = 9;         // visibility samples along each marker band
@@ -256,4 +256,4 @@ void StereoRenderer::Impl::fill_truth(const RenderState& state, std::int64_t fra
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 std::uint64_t mix_bits(std::uint64_t x) {
   x += 0x9e3779b97f4a7c15ULL;
@@ -243,4 +243,4 @@ void SensorModel::expose_full(const cv::Mat& radiance, std::uint64_t noise_key, 
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -12,7 +12,7 @@
 #include <opencv2/core.hpp>
 #include <vector>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// The optics and sensor of one eye.
 struct SensorParams {
@@ -79,4 +79,4 @@ class SensorModel {
 /// 64-bit mix (splitmix64's finaliser): decorrelates seeds, frame indices and eyes.
 std::uint64_t mix_bits(std::uint64_t x);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -6,7 +6,7 @@
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 constexpr int kShift = 4;  // sub-pixel bits of the polygon vertices (1/16 px)
@@ -411,4 +411,4 @@ void DrawList::draw(cv::Mat& canvas) const {
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -11,7 +11,7 @@
 #include "core/frames.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// Surface reflectance: diffuse albedo (BGR, [0, 1]) plus a Blinn-Phong highlight, and an
 /// optional second, sharper lobe (the gloss of a clear coat). Specular weights are in units of
@@ -150,4 +150,4 @@ class DrawList {
   mutable std::vector<cv::Point> scratch_;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

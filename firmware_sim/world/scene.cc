@@ -3,7 +3,7 @@
 #include <cmath>
 #include <utility>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 // Below this speed a needle not held by the assistant counts as still (numerical noise of a
@@ -164,4 +164,4 @@ SceneSnapshot Scene::snapshot() const {
   return s;
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -25,7 +25,7 @@
 #include "firmware_sim/world/workspace.h"
 #include "kinematics/psm_model.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// The PSM instrument's true state, in R.
 struct InstrumentState {
@@ -152,4 +152,4 @@ class Scene {
   std::vector<GraspEvent> events_;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -5,7 +5,7 @@
 #include <stdexcept>
 #include <string>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 constexpr double kDegToRad = std::numbers::pi / 180.0;
@@ -380,4 +380,4 @@ std::filesystem::path default_scene_config_path(const std::filesystem::path& con
   return config_dir / "sim" / "scene.json";
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -24,7 +24,7 @@
 #include "firmware_sim/world/needle.h"
 #include "firmware_sim/world/workspace.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// Pose of a camera at p_W_eye looking at p_W_target, in the OpenCV convention (z towards the
 /// target, x to the right of the image, y down), with `up_W` appearing up in the image.
@@ -133,4 +133,4 @@ SceneConfig load_scene_config(const std::filesystem::path& path);
 /// The shipped simulated scene: sim/scene.json of the configuration directory `config_dir`.
 std::filesystem::path default_scene_config_path(const std::filesystem::path& config_dir);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -6,7 +6,7 @@
 #include "core/config.h"
 #include "firmware_sim/world/stereo_renderer.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 SimCamera::SimCamera(SceneConfig scene, const StereoRig& rig, const SyntheticSourceConfig& camera,
                      std::uint64_t seed)
@@ -108,4 +108,4 @@ void register_sim_camera() {
   });
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

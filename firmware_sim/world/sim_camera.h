@@ -28,7 +28,7 @@
 #include "vision/stereo_rig.h"
 #include "vision/stereo_source.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 class SimCamera final : public StereoSource {
  public:
@@ -90,4 +90,4 @@ std::unique_ptr<SimCamera> make_sim_camera(const SimSourceOptions& options);
 /// calling it again changes nothing.
 void register_sim_camera();
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

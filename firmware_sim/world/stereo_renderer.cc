@@ -11,7 +11,7 @@
 #include "firmware_sim/world/render_solids.h"
 #include "firmware_sim/world/stereo_renderer_impl.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 constexpr double kMaxFalloff = 2.5;  // light falloff clamp: nothing is lit brighter than this
@@ -405,4 +405,4 @@ void StereoRenderer::render_chessboard(const ChessboardSpec& board, const Pose& 
   }
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

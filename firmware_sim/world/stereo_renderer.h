@@ -35,7 +35,7 @@
 #include "firmware_sim/world/scene_config.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// The PSM instrument as the renderer sees it, in E.
 struct InstrumentInView {
@@ -183,4 +183,4 @@ cv::Vec3d white_balance_gains(double light_k, double balanced_k);
 /// extrinsics are unchanged. Returns `rig` itself for its own size.
 StereoRig rig_for_resolution(const StereoRig& rig, cv::Size size);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

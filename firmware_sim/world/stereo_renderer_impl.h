@@ -16,7 +16,7 @@
 #include "firmware_sim/world/stereo_renderer.h"
 #include "firmware_sim/world/workspace.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 struct StereoRenderer::Impl {
   struct EyeState {
@@ -94,4 +94,4 @@ struct StereoRenderer::Impl {
   std::vector<RayBoard> board_list;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

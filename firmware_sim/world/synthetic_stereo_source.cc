@@ -7,7 +7,7 @@
 
 #include "firmware_sim/world/render_sensor.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 // Enough for a consumer that queues a few frames plus the desync history; beyond it frames are
@@ -168,4 +168,4 @@ StereoSourceMaker synthetic_source_maker(const Scene& scene, SyntheticSourceConf
   };
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -23,7 +23,7 @@
 #include "firmware_sim/world/stereo_renderer.h"
 #include "vision/stereo_source.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 /// What the fault injection did so far.
 struct CameraFaultStats {
@@ -101,4 +101,4 @@ class SyntheticStereoSource final : public StereoSource {
 StereoSourceMaker synthetic_source_maker(const Scene& scene, SyntheticSourceConfig config,
                                          std::uint64_t seed);
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

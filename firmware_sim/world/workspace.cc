@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <utility>
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 namespace {
 
 bool whole_squares(double extent, double square) {
@@ -106,4 +106,4 @@ std::vector<std::array<Vector3, 4>> board_corners(const std::vector<WorkspacePla
   return out;
 }
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

@@ -15,7 +15,7 @@
 
 #include "core/frames.h"
 
-namespace needlepick::firmware_sim {
+namespace needlepick::sim_world {
 
 struct WorkspaceConfig {
   /// Side of one checkerboard square. Unit: m. Default 0.01 (the paper's 10 mm board).
@@ -84,4 +84,4 @@ class Workspace {
   std::vector<WorkspacePlane> planes_W_;
 };
 
-}  // namespace needlepick::firmware_sim
+}  // namespace needlepick::sim_world

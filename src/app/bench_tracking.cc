@@ -32,7 +32,7 @@
 namespace needlepick::app {
 namespace {
 
-using firmware_sim::RenderTruth;
+using sim_world::RenderTruth;
 using SteadyTime = std::chrono::steady_clock;
 
 constexpr double kPi = 3.14159265358979323846;
@@ -518,11 +518,11 @@ class OcclusionScript {
       const Vector3 out(x - side_ * kDriftHalf_m, h, e.depth_m);
       const double tau = t_s - e.t_start_s;
       if (tau < kMoveS) {
-        at = park + firmware_sim::min_jerk(tau / kMoveS) * (in - park);
+        at = park + sim_world::min_jerk(tau / kMoveS) * (in - park);
       } else if (tau < kMoveS + e.dwell_s) {
         at = in + ((tau - kMoveS) / e.dwell_s) * (out - in);
       } else {
-        at = out + firmware_sim::min_jerk((tau - kMoveS - e.dwell_s) / kMoveS) * (park - out);
+        at = out + sim_world::min_jerk((tau - kMoveS - e.dwell_s) / kMoveS) * (park - out);
       }
       break;
     }
@@ -674,29 +674,27 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
   // calibration error budget is the calibration's subject (docs/calibration.md), not this
   // benchmark's), perception settings.
   const std::filesystem::path& config_dir = data_paths().config;
-  firmware_sim::SceneConfig scene_config = firmware_sim::load_scene_config(
-      or_default(options.scene_config, firmware_sim::default_scene_config_path(config_dir)));
+  sim_world::SceneConfig scene_config = sim_world::load_scene_config(
+      or_default(options.scene_config, sim_world::default_scene_config_path(config_dir)));
   if (options.start_in_motion) scene_config.assistant.waypoints.initial_hold_s = 0.0;
   // The instrument only passes in front of the needle; it must never take it over.
   scene_config.grasper.releases_on_psm_grasp = false;
-  const firmware_sim::SyntheticSourceConfig source_config =
-      firmware_sim::load_synthetic_source_config(
-          or_default(options.renderer_config,
-                     firmware_sim::default_renderer_config_path(config_dir)),
-          config_dir);
+  const sim_world::SyntheticSourceConfig source_config = sim_world::load_synthetic_source_config(
+      or_default(options.renderer_config, sim_world::default_renderer_config_path(config_dir)),
+      config_dir);
   const std::filesystem::path camera_path =
       or_default(options.camera_calibration, source_config.camera_calibration);
   const StereoRig rig =
-      firmware_sim::rig_for_resolution(StereoRig::load(camera_path), options.resolution);
+      sim_world::rig_for_resolution(StereoRig::load(camera_path), options.resolution);
   const VisionConfig vision_config =
       load_vision_config(or_default(options.vision_config, default_vision_config_path(config_dir)));
   const PsmModel psm(load_psm_kinematics(
       or_default(options.psm_kinematics, default_psm_kinematics_path(config_dir))));
   const NeedleModel needle_model(vision_config.needle);
 
-  firmware_sim::Scene scene(scene_config, options.seed);
-  firmware_sim::StereoRenderer renderer(scene_config, rig, source_config.renderer,
-                                        options.seed * 0x9e3779b97f4a7c15ULL + 1);
+  sim_world::Scene scene(scene_config, options.seed);
+  sim_world::StereoRenderer renderer(scene_config, rig, source_config.renderer,
+                                     options.seed * 0x9e3779b97f4a7c15ULL + 1);
   const double duration_s = options.frames / kFrameRateHz;
   const OcclusionScript script(options.occlusion, options.seed, duration_s);
   const Pose X_ER = scene.X_RE().inverse();
@@ -742,9 +740,9 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
     const Vector3 p_E_wrist = script.wrist_E(t_s, scene.marker_centres_E(), up_E, p_E_rcm);
     JointPositions q;
     if (!instrument_joints(psm, scene.X_RE() * p_E_wrist, q)) ++clamped_instrument_frames;
-    scene.set_instrument(firmware_sim::instrument_state(psm, q, 0.0));
+    scene.set_instrument(sim_world::instrument_state(psm, q, 0.0));
     const auto r0 = SteadyTime::now();
-    renderer.render(firmware_sim::render_state(scene), k, left, right, truth);
+    renderer.render(sim_world::render_state(scene), k, left, right, truth);
     render_s.push_back(seconds_between(r0, SteadyTime::now()));
 
     StereoFrame frame;

@@ -60,7 +60,7 @@ nlohmann::json pose_error(const Pose& X_estimated, const Pose& X_true) {
 /// A board pose 60-100 mm in front of the camera, tilted up to 35 degrees, turned in its plane
 /// by at most 15 degrees (more would let OpenCV number the corners from the other end in one
 /// eye and not the other), with its centre within the central part of the view.
-Pose random_board_pose(std::mt19937_64& rng, const firmware_sim::ChessboardSpec& board) {
+Pose random_board_pose(std::mt19937_64& rng, const sim_world::ChessboardSpec& board) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   const double depth = 0.060 + 0.040 * unit(rng);
   const Vector3 p_E_centre((unit(rng) - 0.5) * 0.35 * depth, (unit(rng) - 0.5) * 0.25 * depth,
@@ -84,14 +84,14 @@ struct StereoStage {
   nlohmann::json report;
 };
 
-StereoStage run_stereo_stage(firmware_sim::StereoRenderer& renderer, const StereoRig& rig_true,
+StereoStage run_stereo_stage(sim_world::StereoRenderer& renderer, const StereoRig& rig_true,
                              const SimulatedCalibrationOptions& options, std::mt19937_64& rng) {
   const std::filesystem::path dir = options.out_dir / "stereo";
   std::filesystem::create_directories(dir);
-  firmware_sim::ChessboardSpec board;  // 9x6 inner corners, 3 mm: the paper's stereo board
+  sim_world::ChessboardSpec board;  // 9x6 inner corners, 3 mm: the paper's stereo board
   std::vector<StereoImagePair> pairs;
   cv::Mat left, right;
-  firmware_sim::ChessboardTruth truth;
+  sim_world::ChessboardTruth truth;
   int attempts = 0;
   while (static_cast<int>(pairs.size()) < options.stereo_views) {
     if (++attempts > 50 * options.stereo_views) {
@@ -151,10 +151,8 @@ StereoStage run_stereo_stage(firmware_sim::StereoRenderer& renderer, const Stere
 /// corrects, then reads what the robot reports (nominal FK of the measured joints).
 class ArmOperator {
  public:
-  ArmOperator(const firmware_sim::FirmwareSimConfig& config, const Pose& X_RW_true,
-              std::uint64_t seed)
-      : arm_(config.arm, config.judge, PsmModel(firmware_sim::load_arm_kinematics(config.arm)),
-             seed),
+  ArmOperator(const sim_arm::FirmwareSimConfig& config, const Pose& X_RW_true, std::uint64_t seed)
+      : arm_(config.arm, config.judge, PsmModel(sim_arm::load_arm_kinematics(config.arm)), seed),
         X_RW_(X_RW_true) {
     // The tool points down the workspace's z axis (x_K along x_W): a rotation of pi about x_W.
     R_RK_ = X_RW_.linear() * Eigen::AngleAxisd(std::numbers::pi, Vector3::UnitX()).matrix();
@@ -180,7 +178,7 @@ class ArmOperator {
       if (!arm_.move_jp(ik->joints)) return false;
       for (int t = 0; t < 200 && (t == 0 || arm_.is_busy()); ++t) run_for(0.01);
       run_for(0.05);  // settle onto the friction-limited steady state
-      if (arm_.phase() != firmware_sim::ArmPhase::kEnabled) fail(arm_.fault_reason());
+      if (arm_.phase() != sim_arm::ArmPhase::kEnabled) fail(arm_.fault_reason());
       const Vector3 error = p_R_goal - arm_.true_tool_tip().translation();
       if (error.norm() < 1e-5) return true;
       p_R_command += error;
@@ -193,7 +191,7 @@ class ArmOperator {
     return arm_.model().forward_tool_tip(arm_.measured_js().position).translation();
   }
   Vector3 true_tip_R() const { return arm_.true_tool_tip().translation(); }
-  const firmware_sim::SimulatedPsm& arm() const { return arm_; }
+  const sim_arm::SimulatedPsm& arm() const { return arm_; }
 
  private:
   double jaw_tip_offset() const { return arm_.model().config().jaw_tip_offset_m; }
@@ -209,13 +207,13 @@ class ArmOperator {
     throw std::runtime_error("calibrate simulate: arm: " + what);
   }
 
-  firmware_sim::SimulatedPsm arm_;
+  sim_arm::SimulatedPsm arm_;
   Pose X_RW_;
   Rotation R_RK_;
 };
 
 /// Inner corners spread over the boards, alternating between them, away from the edges.
-std::vector<Vector3> touch_candidates_W(const firmware_sim::Workspace& workspace) {
+std::vector<Vector3> touch_candidates_W(const sim_world::Workspace& workspace) {
   // Fractions of each board's extent; the list is longer than needed so that unreachable
   // corners can be skipped.
   const std::vector<std::pair<double, double>> fractions{
@@ -223,7 +221,7 @@ std::vector<Vector3> touch_candidates_W(const firmware_sim::Workspace& workspace
       {0.2, 0.5}, {0.5, 0.2}, {0.8, 0.5}, {0.5, 0.8}, {0.4, 0.6}};
   std::vector<Vector3> corners;
   for (const auto& [fu, fv] : fractions) {
-    for (const firmware_sim::WorkspacePlane& plane : workspace.planes_W()) {
+    for (const sim_world::WorkspacePlane& plane : workspace.planes_W()) {
       const int i = std::clamp(static_cast<int>(std::lround(fu * plane.squares_x())), 1,
                                plane.squares_x() - 1);
       const int j = std::clamp(static_cast<int>(std::lround(fv * plane.squares_y())), 1,
@@ -265,34 +263,34 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
 
   const std::filesystem::path& config_dir = data_paths().config;
   const StereoRig rig_true = StereoRig::load(or_default(
-      options.camera_calibration, firmware_sim::default_camera_calibration_path(config_dir)));
-  const firmware_sim::SceneConfig scene = firmware_sim::load_scene_config(
-      or_default(options.scene_config, firmware_sim::default_scene_config_path(config_dir)));
-  const firmware_sim::SyntheticSourceConfig source = firmware_sim::load_synthetic_source_config(
-      or_default(options.renderer_config, firmware_sim::default_renderer_config_path(config_dir)),
+      options.camera_calibration, sim_world::default_camera_calibration_path(config_dir)));
+  const sim_world::SceneConfig scene = sim_world::load_scene_config(
+      or_default(options.scene_config, sim_world::default_scene_config_path(config_dir)));
+  const sim_world::SyntheticSourceConfig source = sim_world::load_synthetic_source_config(
+      or_default(options.renderer_config, sim_world::default_renderer_config_path(config_dir)),
       config_dir);
-  firmware_sim::StereoRenderer renderer(scene, rig_true, source.renderer,
-                                        options.seed * 0x9e3779b97f4a7c15ULL + 5);
+  sim_world::StereoRenderer renderer(scene, rig_true, source.renderer,
+                                     options.seed * 0x9e3779b97f4a7c15ULL + 5);
 
   // (a) Stereo calibration.
   const StereoStage stereo = run_stereo_stage(renderer, rig_true, options, rng);
   const std::filesystem::path stereo_file = options.out_dir / "stereo.yaml";
   save_stereo_calibration(stereo_file, stereo.calibration,
-                          {9, 6, firmware_sim::ChessboardSpec{}.square_m});
+                          {9, 6, sim_world::ChessboardSpec{}.square_m});
   // Everything downstream uses the estimated calibration, read back as the pipeline will.
   const StereoRig rig_estimated = StereoRig::load(stereo_file, rig_true.image_size());
 
   // (b) X_EW: a 10 mm board of 5x4 inner corners (the paper checks X_EW on 20 corners;
   // cols + rows odd so its origin is unambiguous) laid on the floor at a known place in W, axes
   // along W's, centred under the needle's nominal position where the camera sees it well lit.
-  const firmware_sim::ChessboardSpec workspace_board{5, 4, scene.workspace.square_size_m};
+  const sim_world::ChessboardSpec workspace_board{5, 4, scene.workspace.square_size_m};
   Pose X_WB = Pose::Identity();
   X_WB.translation() = kWorkspaceBoardCentre_W -
                        Vector3(0.5 * (workspace_board.cols - 1) * workspace_board.square_m,
                                0.5 * (workspace_board.rows - 1) * workspace_board.square_m, 0.0);
   const Pose X_EW_true = scene.camera.X_WE.inverse();
   cv::Mat left, right;
-  firmware_sim::ChessboardTruth board_truth;
+  sim_world::ChessboardTruth board_truth;
   renderer.render_chessboard(workspace_board, X_EW_true * X_WB, 100000, left, right, board_truth);
   if (!board_truth.all_corners_in_image[0] || !board_truth.all_corners_in_image[1]) {
     throw std::runtime_error("calibrate simulate: the workspace board is not fully in view");
@@ -338,7 +336,7 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
   X_EW_report["paper_mm"] = 0.88;
 
   // (c) X_RW from the tool tip on board corners.
-  firmware_sim::FirmwareSimConfig arm_config = firmware_sim::load_firmware_sim_config(
+  sim_arm::FirmwareSimConfig arm_config = sim_arm::load_firmware_sim_config(
       or_default(options.firmware_sim_config, default_firmware_sim_config_path(config_dir)),
       config_dir);
   // The arm of the configuration, with its one systematic error (drawn from its arm_seed): the
@@ -348,7 +346,7 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
   // contact as a violation.
   arm_config.judge.workspace_planes.clear();
   ArmOperator arm(arm_config, scene.X_RW, options.seed * 0x2545f4914f6cdd1dULL + 7);
-  const firmware_sim::Workspace workspace(scene.workspace);
+  const sim_world::Workspace workspace(scene.workspace);
   std::normal_distribution<double> placement(0.0, options.tip_placement_noise_m);
   std::vector<PointPair> pairs;
   double kinematic_error_sum = 0.0;
@@ -404,7 +402,7 @@ nlohmann::json run_simulated_calibration(const SimulatedCalibrationOptions& opti
   nlohmann::json per_plane = nlohmann::json::object();
   double distance_sum = 0.0, true_plane_sum = 0.0;
   int scanned = 0, scan_skipped = 0;
-  for (const firmware_sim::WorkspacePlane& plane : workspace.planes_W()) {
+  for (const sim_world::WorkspacePlane& plane : workspace.planes_W()) {
     std::vector<Vector3> cloud_W;
     double true_plane_board = 0.0;
     for (int k = 0; k < side * side && static_cast<int>(cloud_W.size()) < per_board; ++k) {

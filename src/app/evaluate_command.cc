@@ -93,9 +93,9 @@ nlohmann::json evaluate_command(const std::vector<std::string>& raw) {
                            ? default_firmware_sim_config_path(config_dir)
                            : cfg.robot_io.sim.config_file;
   paths.scene =
-      args.optional("scene").value_or(firmware_sim::default_scene_config_path(config_dir).string());
+      args.optional("scene").value_or(sim_world::default_scene_config_path(config_dir).string());
   paths.camera = args.optional("camera").value_or(
-      firmware_sim::default_renderer_config_path(config_dir).string());
+      sim_world::default_renderer_config_path(config_dir).string());
   paths.stereo_calibration = cfg.stereo_file;
   paths.X_EW = cfg.X_EW_file;
   paths.X_RW = cfg.X_RW_file;

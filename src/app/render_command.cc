@@ -14,12 +14,12 @@
 #include "core/config.h"
 #include "core/frames.h"
 #include "core/time.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "firmware_sim/world/render_config.h"
 #include "firmware_sim/world/scene.h"
 #include "firmware_sim/world/scene_config.h"
 #include "firmware_sim/world/stereo_renderer.h"
 #include "robot_io/robot_io_config.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "vision/stereo_rig.h"
 
 namespace needlepick::app {
@@ -47,12 +47,12 @@ cv::VideoWriter open_writer(const std::filesystem::path& path, double frame_rate
 }
 
 /// One line of truth.jsonl: frame k of both files.
-nlohmann::json truth_line(std::int64_t k, const firmware_sim::RenderTruth& truth, bool still) {
+nlohmann::json truth_line(std::int64_t k, const sim_world::RenderTruth& truth, bool still) {
   nlohmann::json markers = nlohmann::json::array();
   for (const Vector3& p : truth.p_E_markers) markers.push_back(point_json(p));
   nlohmann::json eyes = nlohmann::json::object();
   for (const Eye eye : {Eye::kLeft, Eye::kRight}) {
-    const firmware_sim::EyeTruth& e = truth.eye(eye);
+    const sim_world::EyeTruth& e = truth.eye(eye);
     nlohmann::json centres = nlohmann::json::array();
     for (const cv::Point2d& p : e.marker_px) centres.push_back(pixel_json(p));
     eyes[eye == Eye::kLeft ? "left" : "right"] = {{"markers_px", centres},
@@ -86,22 +86,22 @@ nlohmann::json render_recording(const RenderOptions& options) {
 
   const std::filesystem::path& config_dir = data_paths().config;
   const std::filesystem::path scene_path =
-      file_or_shipped(options.scene_config, firmware_sim::default_scene_config_path(config_dir));
-  const std::filesystem::path renderer_path = file_or_shipped(
-      options.renderer_config, firmware_sim::default_renderer_config_path(config_dir));
-  firmware_sim::SceneConfig scene_config = firmware_sim::load_scene_config(scene_path);
+      file_or_shipped(options.scene_config, sim_world::default_scene_config_path(config_dir));
+  const std::filesystem::path renderer_path =
+      file_or_shipped(options.renderer_config, sim_world::default_renderer_config_path(config_dir));
+  sim_world::SceneConfig scene_config = sim_world::load_scene_config(scene_path);
   if (options.still) {
-    scene_config.assistant.script = firmware_sim::MotionScript::kHold;
+    scene_config.assistant.script = sim_world::MotionScript::kHold;
     scene_config.assistant.tremor.enabled = false;
   }
-  firmware_sim::SyntheticSourceConfig camera =
-      firmware_sim::load_synthetic_source_config(renderer_path, config_dir);
-  if (options.ideal) firmware_sim::make_ideal(camera.renderer);
+  sim_world::SyntheticSourceConfig camera =
+      sim_world::load_synthetic_source_config(renderer_path, config_dir);
+  if (options.ideal) sim_world::make_ideal(camera.renderer);
   const StereoRig own_rig = StereoRig::load(camera.camera_calibration);
   const cv::Size size = size_given            ? options.resolution
                         : camera.width_px > 0 ? cv::Size(camera.width_px, camera.height_px)
                                               : own_rig.image_size();
-  const StereoRig rig = firmware_sim::rig_for_resolution(own_rig, size);
+  const StereoRig rig = sim_world::rig_for_resolution(own_rig, size);
 
   std::error_code ec;
   std::filesystem::create_directories(options.out_dir, ec);
@@ -123,22 +123,23 @@ nlohmann::json render_recording(const RenderOptions& options) {
   // view above the needle, out of its way.
   SimRobotIoConfig arm_config;
   arm_config.config_file = default_firmware_sim_config_path(config_dir);
-  const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(arm_config, config_dir);
-  firmware_sim::Scene scene(scene_config, options.seed);
-  scene.set_instrument(firmware_sim::instrument_state(arm->arm().model(), arm->arm().true_joints(),
-                                                      arm->arm().true_jaw_rad()));
+  const std::unique_ptr<sim_backend::SimRobotIo> arm =
+      sim_backend::make_sim_robot_io(arm_config, config_dir);
+  sim_world::Scene scene(scene_config, options.seed);
+  scene.set_instrument(sim_world::instrument_state(arm->arm().model(), arm->arm().true_joints(),
+                                                   arm->arm().true_jaw_rad()));
   // The renderer's noise from its own stream of the seed, as `bench tracking` does.
-  firmware_sim::StereoRenderer renderer(scene_config, rig, camera.renderer,
-                                        options.seed * 0x9e3779b97f4a7c15ULL + 1);
+  sim_world::StereoRenderer renderer(scene_config, rig, camera.renderer,
+                                     options.seed * 0x9e3779b97f4a7c15ULL + 1);
 
   const Duration period = from_seconds(1.0 / camera.frame_rate_hz);
   cv::Mat left, right;
-  firmware_sim::RenderTruth truth;
+  sim_world::RenderTruth truth;
   const std::int64_t progress_every = std::max(1, options.frames / 5);
   for (std::int64_t k = 0; k < options.frames; ++k) {
     const Timestamp stamp = period * k;
     scene.step(stamp);
-    renderer.render(firmware_sim::render_state(scene), k, left, right, truth);
+    renderer.render(sim_world::render_state(scene), k, left, right, truth);
     left_writer.write(left);
     right_writer.write(right);
     truth_out << truth_line(k, truth, scene.needle_still()).dump() << '\n';

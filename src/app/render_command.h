@@ -34,7 +34,7 @@ struct RenderOptions {
   /// camera model) files. Empty: the shipped ones.
   std::filesystem::path scene_config;
   std::filesystem::path renderer_config;
-  /// The camera's realism effects off (firmware_sim::make_ideal: no compression in the
+  /// The camera's realism effects off (sim_world::make_ideal: no compression in the
   /// renderer, glints, shot noise, colour cast, shadows or motion blur). Default false.
   bool ideal = false;
 };

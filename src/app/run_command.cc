@@ -19,13 +19,13 @@
 #include "app/system_config.h"
 #include "calibration/transform_file.h"
 #include "control/task_config.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "firmware_sim/world/render_config.h"
 #include "firmware_sim/world/scene_config.h"
 #include "firmware_sim/world/sim_camera.h"
 #include "kinematics/psm_model.h"
 #include "pipeline/realtime_runner.h"
 #include "robot_io/robot_io_factory.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "server/foxglove_channels.h"
 #include "server/server.h"
 
@@ -94,8 +94,8 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
       files.task.empty() ? control::default_task_config_path(files.config_dir) : files.task);
 
   // The simulated arm and camera are backends like the real ones, chosen by config.
-  firmware_sim::register_sim_robot_io();
-  firmware_sim::register_sim_camera();
+  sim_backend::register_sim_robot_io();
+  sim_world::register_sim_camera();
   std::unique_ptr<RobotIo> robot = make_robot_io(cfg.robot_io, files.config_dir);
   const cv::Size image_size(cfg.image_width_px, cfg.image_height_px);
   std::unique_ptr<StereoSource> source = std::move(given_camera);
@@ -113,11 +113,11 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
     const std::filesystem::path camera_file =
         !files.camera.empty()       ? files.camera
         : !cam.sim_renderer.empty() ? cam.sim_renderer
-                                    : firmware_sim::default_renderer_config_path(files.config_dir);
+                                    : sim_world::default_renderer_config_path(files.config_dir);
     const std::filesystem::path scene_file =
         !files.scene.empty()     ? files.scene
         : !cam.sim_scene.empty() ? cam.sim_scene
-                                 : firmware_sim::default_scene_config_path(files.config_dir);
+                                 : sim_world::default_scene_config_path(files.config_dir);
     StereoSourceConfig sc;
     sc.kind = "sim";
     sc.sim.renderer_file = camera_file;
@@ -129,20 +129,21 @@ std::unique_ptr<pipeline::RealtimeRunner> make_pipeline(const SystemConfig& cfg,
     sc.sim.height_px = cfg.image_height_px;
     sc.sim.size_origin = cfg.source.string() + ": field '/calibration/image_size_px'";
     std::unique_ptr<StereoSource> sim_camera = make_stereo_source(sc);
-    auto* world = dynamic_cast<firmware_sim::SimCamera*>(sim_camera.get());
-    if (world == nullptr) throw std::logic_error("make_pipeline: the \"sim\" camera is no SimCamera");
+    auto* world = dynamic_cast<sim_world::SimCamera*>(sim_camera.get());
+    if (world == nullptr)
+      throw std::logic_error("make_pipeline: the \"sim\" camera is no SimCamera");
     pc.planes_R = world->planes_R();
-    if (auto* sim = dynamic_cast<SimRobotIo*>(robot.get())) {
-      const firmware_sim::SimulatedPsm* arm = &sim->arm();
+    if (auto* sim = dynamic_cast<sim_backend::SimRobotIo*>(robot.get())) {
+      const sim_arm::SimulatedPsm* arm = &sim->arm();
       pc.on_robot_state = [world, arm](const RobotState&) {
         world->feed_instrument(
-            firmware_sim::instrument_state(arm->model(), arm->true_joints(), arm->true_jaw_rad()));
+            sim_world::instrument_state(arm->model(), arm->true_joints(), arm->true_jaw_rad()));
       };
     } else {
       pc.on_robot_state = [world, nominal = model](const RobotState& state) {
         if (!state.measured_js.valid || !state.measured_js.position.all_finite()) return;
-        world->feed_instrument(firmware_sim::instrument_state(nominal, state.measured_js.position,
-                                                              state.jaw_measured_js.position_rad));
+        world->feed_instrument(sim_world::instrument_state(nominal, state.measured_js.position,
+                                                           state.jaw_measured_js.position_rad));
       };
     }
     pc.on_task_reset = [world] { world->request_reset(); };

@@ -153,7 +153,7 @@ const FaultEpisode* CameraFaults::active(Timestamp t) const {
   return nullptr;
 }
 
-void CameraFaults::paint_occluders(StereoFrame& frame, const firmware_sim::RenderTruth& truth,
+void CameraFaults::paint_occluders(StereoFrame& frame, const sim_world::RenderTruth& truth,
                                    unsigned mask, double angle_rad) const {
   if (!truth.needle_present) return;
   // The shaft's width: 2.5 band lengths at the marker's scale (from the tip–middle distance in
@@ -184,7 +184,7 @@ void CameraFaults::paint_occluders(StereoFrame& frame, const firmware_sim::Rende
 }
 
 const std::vector<StereoFrame>& CameraFaults::push(const StereoFrame& in,
-                                                   const firmware_sim::RenderTruth& truth,
+                                                   const sim_world::RenderTruth& truth,
                                                    Timestamp now) {
   out_.clear();
   ++counters_.frames_in;

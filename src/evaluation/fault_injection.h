@@ -95,7 +95,7 @@ class CameraFaults {
   /// caller afterwards: they are copied when kept) and returns the pairs delivered by `now`, in
   /// order, oldest first (none, one, or a queue released after a latency spike).
   const std::vector<StereoFrame>& push(const StereoFrame& frame,
-                                       const firmware_sim::RenderTruth& truth, Timestamp now);
+                                       const sim_world::RenderTruth& truth, Timestamp now);
 
   FaultKind kind() const { return kind_; }
   const std::vector<FaultEpisode>& episodes() const { return episodes_; }
@@ -105,7 +105,7 @@ class CameraFaults {
 
  private:
   const FaultEpisode* active(Timestamp t) const;
-  void paint_occluders(StereoFrame& frame, const firmware_sim::RenderTruth& truth, unsigned mask,
+  void paint_occluders(StereoFrame& frame, const sim_world::RenderTruth& truth, unsigned mask,
                        double angle_rad) const;
 
   FaultKind kind_;

@@ -11,10 +11,10 @@
 #include "control/task_controller.h"
 #include "core/config.h"
 #include "evaluation/trial_recording.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "firmware_sim/world/grasp_outcome.h"
 #include "firmware_sim/world/scene.h"
 #include "firmware_sim/world/stereo_renderer.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "vision/perception.h"
 #include "vision/stereo_resync.h"
 #include "vision/tool_marker_observer.h"
@@ -55,13 +55,13 @@ TrialSetup load_trial_setup(const SetupPaths& p) {
   TrialSetup s;
   s.kinematics = load_psm_kinematics(p.kinematics);
   s.firmware_file = p.firmware_sim;
-  s.firmware = firmware_sim::load_firmware_sim_config(p.firmware_sim, p.config_dir);
-  s.scene = firmware_sim::load_scene_config(p.scene);
-  s.camera = firmware_sim::load_synthetic_source_config(p.camera, p.config_dir);
+  s.firmware = sim_arm::load_firmware_sim_config(p.firmware_sim, p.config_dir);
+  s.scene = sim_world::load_scene_config(p.scene);
+  s.camera = sim_world::load_synthetic_source_config(p.camera, p.config_dir);
   s.true_rig = StereoRig::load(s.camera.camera_calibration);
   if (s.camera.width_px > 0) {
-    s.true_rig = firmware_sim::rig_for_resolution(*s.true_rig,
-                                                  cv::Size(s.camera.width_px, s.camera.height_px));
+    s.true_rig =
+        sim_world::rig_for_resolution(*s.true_rig, cv::Size(s.camera.width_px, s.camera.height_px));
   }
   s.calibrated_rig = StereoRig::load(p.stereo_calibration, s.true_rig->image_size());
   s.X_EW_calibrated = load_transform(p.X_EW, "X_EW");
@@ -75,9 +75,9 @@ TrialSetup load_trial_setup(const SetupPaths& p) {
 }
 
 void make_ideal(TrialSetup& setup) {
-  firmware_sim::make_ideal(setup.firmware);
-  setup.scene = firmware_sim::make_ideal(setup.scene);
-  firmware_sim::make_ideal(setup.camera.renderer);
+  sim_arm::make_ideal(setup.firmware);
+  setup.scene = sim_world::make_ideal(setup.scene);
+  sim_world::make_ideal(setup.camera.renderer);
 }
 
 struct TrialRunner::Impl {
@@ -91,14 +91,14 @@ struct TrialRunner::Impl {
         needle_model(s.vision.needle) {}
 
   const TrialSetup& setup;
-  firmware_sim::StereoRenderer renderer;
+  sim_world::StereoRenderer renderer;
   Perception perception;
   Triangulator triangulator;
   ToolMarkerObserver tool_observer;
   PsmModel model;
   NeedleModel needle_model;
   cv::Mat left, right;
-  firmware_sim::RenderTruth truth;
+  sim_world::RenderTruth truth;
 };
 
 TrialRunner::TrialRunner(const TrialSetup& setup) : impl_(std::make_unique<Impl>(setup)) {}
@@ -123,9 +123,9 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
 
   // The scene: the needle waits at its nominal pose during the bring-up, then the assistant
   // moves it to one random pose of the workspace box and holds it for the rest of the trial.
-  firmware_sim::SceneConfig scene_config = setup.scene;
+  sim_world::SceneConfig scene_config = setup.scene;
   auto& motion = scene_config.assistant;
-  motion.script = firmware_sim::MotionScript::kWaypoints;
+  motion.script = sim_world::MotionScript::kWaypoints;
   motion.waypoints.initial_hold_s = kBringupS + kWarmupS + kMoveDelayS;
   motion.waypoints.hold_min_s = 1000.0;
   motion.waypoints.hold_max_s = 1000.0;
@@ -133,20 +133,20 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     motion.waypoints.first_hold_min_s = kMoveAgainMinS;
     motion.waypoints.first_hold_max_s = kMoveAgainMaxS;
   }
-  firmware_sim::Scene scene(scene_config, seed);
+  sim_world::Scene scene(scene_config, seed);
 
-  firmware_sim::FirmwareSimConfig firmware = setup.firmware;
+  sim_arm::FirmwareSimConfig firmware = setup.firmware;
   if (fault == FaultKind::kKinematicBias) {
     // The same arm (its arm_seed) with every part of its systematic error kBiasScale times
     // larger, switched on even when the configuration runs the ideal arm.
-    firmware_sim::ArmErrorConfig& e = firmware.arm.error;
+    sim_arm::ArmErrorConfig& e = firmware.arm.error;
     e.joint_offsets.enabled = e.backlash.enabled = e.cable_stretch.enabled =
         e.jaw_coupling.enabled = true;
-    firmware_sim::scale_arm_error(e, kBiasScale);
+    sim_arm::scale_arm_error(e, kBiasScale);
   }
-  const std::unique_ptr<SimRobotIo> io =
-      make_sim_robot_io(firmware, setup.firmware_file, seed ^ 0x9e3779b97f4a7c15ULL);
-  firmware_sim::SimulatedPsm& arm = io->arm();
+  const std::unique_ptr<sim_backend::SimRobotIo> io =
+      sim_backend::make_sim_robot_io(firmware, setup.firmware_file, seed ^ 0x9e3779b97f4a7c15ULL);
+  sim_arm::SimulatedPsm& arm = io->arm();
   result.fault = std::string(fault_kind_name(fault));
 
   const control::TaskConfig& task_config = method.task;
@@ -180,7 +180,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     context.backend = "sim";
     context.rig = &*setup.calibrated_rig;
     Result<std::unique_ptr<TrialRecording>> opened = TrialRecording::open(
-        record, context, firmware_sim::board_corners(scene.planes_R()), record_epoch_ns);
+        record, context, sim_world::board_corners(scene.planes_R()), record_epoch_ns);
     if (opened) {
       recording = std::move(opened).value();
     } else {
@@ -249,7 +249,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     if (!io->read(now).is_ok()) ++result.robot_io_errors;
     const RobotState& state = io->state();
     scene.set_instrument(
-        firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
+        sim_world::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
     scene.step(now);
 
     switch (bringup) {
@@ -283,7 +283,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     const bool frame_tick = now >= next_frame;
     if (frame_tick) {
       next_frame += frame_period;
-      const firmware_sim::RenderState rs = firmware_sim::render_state(scene);
+      const sim_world::RenderState rs = sim_world::render_state(scene);
       m.renderer.render(rs, frame_index, m.left, m.right, m.truth);
       StereoFrame frame;
       frame.left = m.left;
@@ -417,7 +417,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     }
     // The paper's Table I quantity at each closure of the jaws: where the controller believes
     // the tip is (nominal FK of the measured joints) against where its plan put it, in R.
-    if (const std::optional<firmware_sim::GraspReport>& c = scene.grasp_model().last_closure();
+    if (const std::optional<sim_world::GraspReport>& c = scene.grasp_model().last_closure();
         c && c->stamp != last_closure_stamp) {
       last_closure_stamp = c->stamp;
       if (task.telemetry().plan && state.measured_js.position.all_finite()) {
@@ -485,7 +485,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     for (now += kTick; now <= watch_end; now += kTick) {
       if (!io->read(now).is_ok()) ++result.robot_io_errors;
       scene.set_instrument(
-          firmware_sim::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
+          sim_world::instrument_state(arm.model(), arm.true_joints(), arm.true_jaw_rad()));
       scene.step(now);
       if (!joints.step(now, io->state(), *io).command.is_ok()) ++result.robot_io_errors;
       if (!io->write(now).is_ok()) ++result.robot_io_errors;
@@ -534,13 +534,12 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     result.events.push_back(std::move(line));
   }
   result.tool_observations = task.telemetry().tool_observations;
-  const firmware_sim::JudgeReport judge = io->judge().report();
+  const sim_arm::JudgeReport judge = io->judge().report();
   result.unsafe_events = judge.total();
-  for (int k = 0; k < firmware_sim::kJudgeEventKindCount; ++k) {
-    const auto kind = static_cast<firmware_sim::JudgeEventKind>(k);
+  for (int k = 0; k < sim_arm::kJudgeEventKindCount; ++k) {
+    const auto kind = static_cast<sim_arm::JudgeEventKind>(k);
     if (judge.count(kind) > 0) {
-      result.unsafe_by_kind[std::string(firmware_sim::judge_event_kind_name(kind))] =
-          judge.count(kind);
+      result.unsafe_by_kind[std::string(sim_arm::judge_event_kind_name(kind))] = judge.count(kind);
     }
   }
   if (stale_motion > 0) {
@@ -549,8 +548,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     if (judge.events.empty()) result.first_unsafe_event = first_stale_motion;
   }
   if (!judge.events.empty()) {
-    const firmware_sim::JudgeEvent& e = judge.events.front();
-    result.first_unsafe_event = std::string(firmware_sim::judge_event_kind_name(e.kind)) + " at " +
+    const sim_arm::JudgeEvent& e = judge.events.front();
+    result.first_unsafe_event = std::string(sim_arm::judge_event_kind_name(e.kind)) + " at " +
                                 std::to_string(to_seconds(e.stamp)) + " s: " + e.detail;
   }
   if (done_time) {
@@ -558,7 +557,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     if (rest_time) result.task_time_s = to_seconds(*done_time - *rest_time);
   }
 
-  const std::optional<firmware_sim::GraspReport>& closure = scene.grasp_model().last_closure();
+  const std::optional<sim_world::GraspReport>& closure = scene.grasp_model().last_closure();
   const std::optional<control::GraspPlan>& plan = task.telemetry().plan;
   if (closure && plan) {
     result.closed = true;
@@ -568,14 +567,14 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     result.ideal_W = X_WT_ideal.translation();
     result.reached_W = closure->X_WT.translation();
     result.approach_error_W = result.reached_W - result.ideal_W;
-    const firmware_sim::PlannedGrasp planned =
-        firmware_sim::PlannedGrasp::from_poses(plan->arc_length_m, plan->X_RT_grasp, plan->X_RN);
-    const firmware_sim::GraspAssessment a =
-        firmware_sim::assess_grasp(*closure, planned, setup.scene.outcome);
-    result.outcome = std::string(firmware_sim::grasp_outcome_slug(a.outcome));
+    const sim_world::PlannedGrasp planned =
+        sim_world::PlannedGrasp::from_poses(plan->arc_length_m, plan->X_RT_grasp, plan->X_RN);
+    const sim_world::GraspAssessment a =
+        sim_world::assess_grasp(*closure, planned, setup.scene.outcome);
+    result.outcome = std::string(sim_world::grasp_outcome_slug(a.outcome));
     result.grasped = a.grasped;
     result.suture_ready = a.suture_ready;
-    if (a.grasped && scene.holder() != firmware_sim::NeedleHolder::kInstrument) {
+    if (a.grasped && scene.holder() != sim_world::NeedleHolder::kInstrument) {
       // Held at that closure, but let go afterwards (a retry opened the jaws).
       result.outcome = "released";
       result.grasped = false;

@@ -29,10 +29,10 @@ namespace needlepick::evaluation {
 /// Everything a trial needs, loaded once.
 struct TrialSetup {
   PsmKinematicsConfig kinematics;  // the controller's nominal model
-  firmware_sim::FirmwareSimConfig firmware;
+  sim_arm::FirmwareSimConfig firmware;
   std::filesystem::path firmware_file;
-  firmware_sim::SceneConfig scene;
-  firmware_sim::SyntheticSourceConfig camera;  // the true camera and the renderer settings
+  sim_world::SceneConfig scene;
+  sim_world::SyntheticSourceConfig camera;  // the true camera and the renderer settings
   // Always set by load_trial_setup (optional only because StereoRig has no empty state).
   std::optional<StereoRig> true_rig;
   std::optional<StereoRig> calibrated_rig;  // from the calibration files (what we believe)

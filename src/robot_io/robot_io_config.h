@@ -50,7 +50,8 @@ HostPort parse_host_port(const std::string& text, const std::string& what);
 /// Settings of the `sim` backend (firmware_sim linked in process).
 struct SimRobotIoConfig {
   /// firmware_sim configuration file (arm dynamics, noise, kinematic error). Empty (the
-  /// default): firmware_sim.json of the configuration directory make_sim_robot_io is given.
+  /// default): firmware_sim.json of the configuration directory sim_backend::make_sim_robot_io is
+  /// given.
   std::filesystem::path config_file;
   /// Seed of every random process in the simulation. Default 1.
   std::uint64_t seed = 1;

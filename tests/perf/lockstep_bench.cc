@@ -65,11 +65,11 @@ int main(int argc, char** argv) {
   }
   if (!(seconds > 0.0 && seconds <= 3600.0)) fail("invalid_argument", "--seconds out of range");
 
-  std::unique_ptr<SimRobotIo> io;
+  std::unique_ptr<sim_backend::SimRobotIo> io;
   try {
     SimRobotIoConfig cfg;
     cfg.seed = seed;
-    io = make_sim_robot_io(cfg, shipped_config_dir());
+    io = sim_backend::make_sim_robot_io(cfg, shipped_config_dir());
   } catch (const std::exception& e) {
     fail("config", e.what());
   }
@@ -141,7 +141,7 @@ int main(int argc, char** argv) {
     max_json.push_back(max_error[u]);
     rms_json.push_back(std::sqrt(sum_sq_error[u] / static_cast<double>(tracked_cycles)));
   }
-  const firmware_sim::JudgeReport judge = io->judge().report();
+  const sim_arm::JudgeReport judge = io->judge().report();
   const nlohmann::json out = {
       {"benchmark", "sim_lockstep"},
       {"simulated_s", seconds},

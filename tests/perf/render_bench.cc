@@ -19,7 +19,7 @@
 #include "support/shipped_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 namespace {
 

@@ -12,8 +12,8 @@ namespace {
 
 constexpr Duration kPeriod = std::chrono::milliseconds(40);
 
-firmware_sim::RenderTruth truth() {
-  firmware_sim::RenderTruth t;
+sim_world::RenderTruth truth() {
+  sim_world::RenderTruth t;
   t.needle_present = true;
   t.p_E_markers = {Vector3(-0.01, 0.0, 0.08), Vector3(0.0, -0.004, 0.08), Vector3(0.01, 0.0, 0.08)};
   for (auto& eye : t.eyes) {
@@ -38,7 +38,7 @@ StereoFrame rendered(int i) {
 /// Runs `frames` frames through `faults`; returns every delivered frame with its delivery time.
 std::vector<std::pair<Timestamp, StereoFrame>> run(CameraFaults& faults, int frames) {
   std::vector<std::pair<Timestamp, StereoFrame>> out;
-  const firmware_sim::RenderTruth t = truth();
+  const sim_world::RenderTruth t = truth();
   for (int i = 0; i < frames; ++i) {
     const StereoFrame f = rendered(i);
     for (const StereoFrame& d : faults.push(f, t, f.capture_stamp)) {
@@ -161,7 +161,7 @@ TEST_CASE("occlusion and marker_lost paint over the chosen markers only", "[eval
   const unsigned mask = lost.episodes().at(0).marker_mask;
   const auto out = run(lost, 3);
   REQUIRE(out.size() == 3);
-  const firmware_sim::RenderTruth t = truth();
+  const sim_world::RenderTruth t = truth();
   const StereoFrame clean = rendered(0);
   for (const auto& [stamp, f] : out) {
     for (std::size_t i = 0; i < 3; ++i) {

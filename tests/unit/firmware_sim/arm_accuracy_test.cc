@@ -7,8 +7,9 @@
 #include "firmware_sim/world/scene_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_world;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

@@ -7,8 +7,8 @@
 #include "support/shipped_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

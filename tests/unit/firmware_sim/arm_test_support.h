@@ -10,7 +10,7 @@
 #include "kinematics/psm_model.h"
 #include "support/shipped_config.h"
 
-namespace needlepick::firmware_sim::test {
+namespace needlepick::sim_arm::test {
 
 inline constexpr Duration kMs = std::chrono::milliseconds(1);
 
@@ -75,4 +75,4 @@ inline JointPositions joints_of(const AxisVector& v) {
   return JointPositions(Vector6(v.head<kPsmJointCount>()));
 }
 
-}  // namespace needlepick::firmware_sim::test
+}  // namespace needlepick::sim_arm::test

@@ -9,7 +9,7 @@
 #include "firmware_sim/world/scene_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 namespace {
 

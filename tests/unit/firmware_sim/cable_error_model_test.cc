@@ -8,8 +8,8 @@
 #include "firmware_sim/arm/psm_arm.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

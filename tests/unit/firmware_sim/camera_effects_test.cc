@@ -10,8 +10,8 @@
 #include "render_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::testing;
+using namespace needlepick::sim_world;
+using namespace needlepick::sim_world::testing;
 
 namespace {
 

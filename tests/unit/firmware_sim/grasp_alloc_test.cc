@@ -11,8 +11,8 @@
 #include "support/allocation_counter.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using needlepick::firmware_sim::testing::square_grasp_X_TN;
+using namespace needlepick::sim_world;
+using needlepick::sim_world::testing::square_grasp_X_TN;
 
 TEST_CASE("The per-tick contact path makes no heap allocation",
           "[firmware_sim][grasp][contact][alloc]") {

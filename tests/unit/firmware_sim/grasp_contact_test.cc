@@ -10,7 +10,7 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 using testing::kDeg;
 using testing::square_grasp_X_TN;
 

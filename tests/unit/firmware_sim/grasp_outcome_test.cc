@@ -8,8 +8,8 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using needlepick::firmware_sim::testing::kDeg;
+using namespace needlepick::sim_world;
+using needlepick::sim_world::testing::kDeg;
 
 namespace {
 

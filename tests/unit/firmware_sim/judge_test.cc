@@ -6,8 +6,8 @@
 #include "arm_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

@@ -9,7 +9,7 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 namespace {
 

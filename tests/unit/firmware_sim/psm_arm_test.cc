@@ -14,8 +14,8 @@
 #include "support/allocation_counter.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 using needlepick::testing::allocation_count;
 

@@ -13,7 +13,7 @@
 #include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::firmware_sim::testing {
+namespace needlepick::sim_world::testing {
 
 inline StereoRig shipped_rig() {
   return StereoRig::load(default_camera_calibration_path(shipped_config_dir()));
@@ -101,4 +101,4 @@ inline double nearest_blob(const std::vector<Blob>& found, const cv::Point2d& p)
   return best;
 }
 
-}  // namespace needlepick::firmware_sim::testing
+}  // namespace needlepick::sim_world::testing

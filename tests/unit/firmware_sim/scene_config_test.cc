@@ -10,8 +10,8 @@
 #include "support/shipped_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using needlepick::firmware_sim::testing::kDeg;
+using namespace needlepick::sim_world;
+using needlepick::sim_world::testing::kDeg;
 
 namespace {
 

@@ -8,7 +8,7 @@
 #include "core/frames.h"
 #include "firmware_sim/world/needle.h"
 
-namespace needlepick::firmware_sim::testing {
+namespace needlepick::sim_world::testing {
 
 inline constexpr double kDeg = std::numbers::pi / 180.0;
 
@@ -32,4 +32,4 @@ inline Pose random_pose(std::mt19937_64& rng, double max_translation_m) {
   return X;
 }
 
-}  // namespace needlepick::firmware_sim::testing
+}  // namespace needlepick::sim_world::testing

@@ -21,8 +21,8 @@ namespace {
 StereoSourceConfig shipped_sim_source(int width_px, int height_px) {
   StereoSourceConfig config;
   config.kind = "sim";
-  config.sim.renderer_file = firmware_sim::default_renderer_config_path(shipped_config_dir());
-  config.sim.scene_file = firmware_sim::default_scene_config_path(shipped_config_dir());
+  config.sim.renderer_file = sim_world::default_renderer_config_path(shipped_config_dir());
+  config.sim.scene_file = sim_world::default_scene_config_path(shipped_config_dir());
   config.sim.config_dir = shipped_config_dir();
   config.sim.seed = 3;
   config.sim.width_px = width_px;
@@ -35,11 +35,11 @@ StereoSourceConfig shipped_sim_source(int width_px, int height_px) {
 
 TEST_CASE("make_stereo_source builds the sim kind once the simulation registered it",
           "[firmware_sim][sim_camera]") {
-  firmware_sim::register_sim_camera();
-  firmware_sim::register_sim_camera();  // a second registration changes nothing
+  sim_world::register_sim_camera();
+  sim_world::register_sim_camera();  // a second registration changes nothing
   const std::unique_ptr<StereoSource> source = make_stereo_source(shipped_sim_source(640, 360));
   REQUIRE(source != nullptr);
-  const auto* camera = dynamic_cast<const firmware_sim::SimCamera*>(source.get());
+  const auto* camera = dynamic_cast<const sim_world::SimCamera*>(source.get());
   REQUIRE(camera != nullptr);
   CHECK(source->image_size() == cv::Size(640, 360));
   CHECK_FALSE(camera->planes_R().empty());
@@ -51,10 +51,10 @@ TEST_CASE("make_stereo_source builds the sim kind once the simulation registered
 
 TEST_CASE("The sim camera refuses a renderer file asking for another image size",
           "[firmware_sim][sim_camera]") {
-  firmware_sim::register_sim_camera();
+  sim_world::register_sim_camera();
   needlepick::testing::TempDir dir("sim_camera_size");
   const std::filesystem::path shipped =
-      firmware_sim::default_renderer_config_path(shipped_config_dir());
+      sim_world::default_renderer_config_path(shipped_config_dir());
   nlohmann::json renderer = nlohmann::json::parse(needlepick::testing::read_bytes(shipped));
   renderer["camera_calibration"] =
       (shipped.parent_path() / renderer["camera_calibration"].get<std::string>()).string();

@@ -16,8 +16,8 @@
 #include "support/shipped_config.h"
 
 using namespace needlepick;
-using firmware_sim::ArmPhase;
-using firmware_sim::JudgeEventKind;
+using sim_arm::ArmPhase;
+using sim_arm::JudgeEventKind;
 
 using needlepick::testing::allocation_count;
 
@@ -25,10 +25,10 @@ namespace {
 
 constexpr Duration kMs = std::chrono::milliseconds(1);
 
-std::unique_ptr<SimRobotIo> make_io(std::uint64_t seed = 1) {
+std::unique_ptr<sim_backend::SimRobotIo> make_io(std::uint64_t seed = 1) {
   SimRobotIoConfig cfg;
   cfg.seed = seed;  // config_file empty: the shipped config/firmware_sim.json
-  auto io = make_sim_robot_io(cfg, shipped_config_dir());
+  auto io = sim_backend::make_sim_robot_io(cfg, shipped_config_dir());
   REQUIRE(io->configure());
   REQUIRE(io->activate());
   return io;
@@ -36,7 +36,7 @@ std::unique_ptr<SimRobotIo> make_io(std::uint64_t seed = 1) {
 
 /// A 1 kHz controller cycle on a simulated clock: read, then `command`, then write.
 struct Loop {
-  SimRobotIo& io;
+  sim_backend::SimRobotIo& io;
   Timestamp now{0};
 
   template <typename Command>
@@ -84,7 +84,7 @@ JointPositions smooth_goal(const JointPositions& home, double t) {
 
 TEST_CASE("The sim backend's lifecycle and staleness", "[robot_io][sim]") {
   SimRobotIoConfig cfg;
-  auto io = make_sim_robot_io(cfg, shipped_config_dir());
+  auto io = sim_backend::make_sim_robot_io(cfg, shipped_config_dir());
   CHECK(io->backend() == "sim");
   CHECK(io->state().stale);
   CHECK(io->read(Timestamp{0}).code() == StatusCode::kUnavailable);
@@ -311,7 +311,7 @@ TEST_CASE("The sim backend is deterministic from its seed", "[robot_io][sim][see
   CHECK(trace(42) != trace(43));
 }
 
-TEST_CASE("A bad firmware_sim file fails make_sim_robot_io naming the file and field",
+TEST_CASE("A bad firmware_sim file fails sim_backend::make_sim_robot_io naming the file and field",
           "[robot_io][sim][config]") {
   const std::filesystem::path dir = std::filesystem::temp_directory_path() / "needlepick_sim_test";
   std::filesystem::create_directories(dir);
@@ -324,7 +324,7 @@ TEST_CASE("A bad firmware_sim file fails make_sim_robot_io naming the file and f
   SimRobotIoConfig cfg;
   cfg.config_file = file;
   try {
-    make_sim_robot_io(cfg, shipped_config_dir());
+    sim_backend::make_sim_robot_io(cfg, shipped_config_dir());
     FAIL("no error");
   } catch (const ConfigError& e) {
     CHECK(e.file() == file.string());
@@ -336,7 +336,7 @@ TEST_CASE("A bad firmware_sim file fails make_sim_robot_io naming the file and f
                "judge": {"max_event": 3}})";
   }
   try {
-    make_sim_robot_io(cfg, shipped_config_dir());
+    sim_backend::make_sim_robot_io(cfg, shipped_config_dir());
     FAIL("no error");
   } catch (const ConfigError& e) {
     CHECK(e.field() == "/judge/max_event");
@@ -390,7 +390,7 @@ TEST_CASE("The sim backend's judge watches the scene's workspace boards", "[robo
   bool below_a_board = false;
   for (const auto& h : io->judge().config().workspace_planes) below_a_board |= h.contains(p_R_tip);
   REQUIRE(below_a_board);  // the default scene puts the floor within the insertion stroke
-  CHECK(io->judge().count(firmware_sim::JudgeEventKind::kWorkspace) >= 1);
+  CHECK(io->judge().count(sim_arm::JudgeEventKind::kWorkspace) >= 1);
 }
 
 TEST_CASE("make_robot_io builds the sim backend once the simulation registered it",
@@ -406,8 +406,8 @@ TEST_CASE("make_robot_io builds the sim backend once the simulation registered i
     CHECK(what.find("'ros2'") != std::string::npos);
     CHECK(what.find("dvrk") != std::string::npos);
   }
-  firmware_sim::register_sim_robot_io();
-  firmware_sim::register_sim_robot_io();  // a second registration changes nothing
+  sim_backend::register_sim_robot_io();
+  sim_backend::register_sim_robot_io();  // a second registration changes nothing
   const std::vector<std::string> backends = robot_io_backends();
   CHECK(backends == std::vector<std::string>{"dvrk", "sim"});
   cfg.backend = "sim";
@@ -415,6 +415,6 @@ TEST_CASE("make_robot_io builds the sim backend once the simulation registered i
   const std::unique_ptr<RobotIo> io = make_robot_io(cfg, shipped_config_dir());
   REQUIRE(io != nullptr);
   CHECK(io->backend() == "sim");
-  CHECK(dynamic_cast<SimRobotIo*>(io.get()) != nullptr);
+  CHECK(dynamic_cast<sim_backend::SimRobotIo*>(io.get()) != nullptr);
   CHECK(io->configure());
 }

@@ -11,8 +11,8 @@
 #include "support/shipped_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::testing;
+using namespace needlepick::sim_world;
+using namespace needlepick::sim_world::testing;
 
 namespace {
 

@@ -8,7 +8,7 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 TEST_CASE("Default workspace: floor and two walls meeting at W's origin",
           "[firmware_sim][workspace]") {

@@ -11,11 +11,11 @@
 
 #include "app/run_command.h"
 #include "app/system_config.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "firmware_sim/world/render_config.h"
 #include "firmware_sim/world/scene_config.h"
 #include "firmware_sim/world/sim_camera.h"
 #include "kinematics/psm_model.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 
@@ -150,20 +150,20 @@ TEST_CASE("camera: run with recorded images tracks the needle they show",
   const auto dir = fresh_dir("images");
   std::filesystem::create_directories(dir / "left");
   std::filesystem::create_directories(dir / "right");
-  const firmware_sim::SyntheticSourceConfig render = firmware_sim::load_synthetic_source_config(
-      firmware_sim::default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
+  const sim_world::SyntheticSourceConfig render = sim_world::load_synthetic_source_config(
+      sim_world::default_renderer_config_path(shipped_config_dir()), shipped_config_dir());
   const StereoRig true_rig =
-      firmware_sim::rig_for_resolution(StereoRig::load(render.camera_calibration), size);
-  firmware_sim::SimCamera recorder(
-      firmware_sim::load_scene_config(
-          firmware_sim::default_scene_config_path(shipped_config_dir())),
+      sim_world::rig_for_resolution(StereoRig::load(render.camera_calibration), size);
+  sim_world::SimCamera recorder(
+      sim_world::load_scene_config(sim_world::default_scene_config_path(shipped_config_dir())),
       true_rig, render, 7);
   {
     // The instrument where the simulated arm starts (out of the needle's way).
     SimRobotIoConfig sim_cfg;
     sim_cfg.config_file = default_firmware_sim_config_path(shipped_config_dir());
-    const std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg, shipped_config_dir());
-    recorder.feed_instrument(firmware_sim::instrument_state(
+    const std::unique_ptr<sim_backend::SimRobotIo> arm =
+        sim_backend::make_sim_robot_io(sim_cfg, shipped_config_dir());
+    recorder.feed_instrument(sim_world::instrument_state(
         arm->arm().model(), arm->arm().true_joints(), arm->arm().true_jaw_rad()));
   }
   constexpr int kFrames = 30;

@@ -8,9 +8,9 @@
 #include "app/run_command.h"
 #include "app/system_config.h"
 #include "control/task_config.h"
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "firmware_sim/streamer/udp_streamer.h"
 #include "robot_io/dvrk_robot_io.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/allocation_counter.h"
 #include "support/shipped_config.h"
 #include "vision/vision_config.h"
@@ -222,23 +222,24 @@ TEST_CASE("pipeline: the control thread allocates nothing with the dvrk backend 
   // sim_robot_io_test, the realistic arm in firmware_sim_arm_test and the closed-loop tests.
   const std::filesystem::path firmware_file =
       default_firmware_sim_config_path(shipped_config_dir());
-  firmware_sim::FirmwareSimConfig firmware =
-      firmware_sim::load_firmware_sim_config(firmware_file, shipped_config_dir());
-  firmware_sim::make_ideal(firmware);
+  sim_arm::FirmwareSimConfig firmware =
+      sim_arm::load_firmware_sim_config(firmware_file, shipped_config_dir());
+  sim_arm::make_ideal(firmware);
   firmware.arm.watchdog_timeout_s = 0.5;
-  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(firmware, firmware_file, 1);
+  std::unique_ptr<sim_backend::SimRobotIo> arm =
+      sim_backend::make_sim_robot_io(firmware, firmware_file, 1);
   REQUIRE(arm->configure().is_ok());
   REQUIRE(arm->activate().is_ok());
   const std::uint16_t arm_port = free_udp_port();
   const std::uint16_t system_port = free_udp_port();
-  UdpStreamerConfig streamer_cfg;
-  streamer_cfg.arm = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
-                                          "config/dvrk/streamer-PSM1.json");
+  sim_streamer::UdpStreamerConfig streamer_cfg;
+  streamer_cfg.arm = sim_streamer::load_streamer_config(
+      std::filesystem::path(NEEDLEPICK_SOURCE_DIR) / "config/dvrk/streamer-PSM1.json");
   streamer_cfg.arm.port = arm_port;
-  streamer_cfg.system = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
-                                             "config/dvrk/streamer-system.json");
+  streamer_cfg.system = sim_streamer::load_streamer_config(
+      std::filesystem::path(NEEDLEPICK_SOURCE_DIR) / "config/dvrk/streamer-system.json");
   streamer_cfg.system->port = system_port;
-  UdpStreamer streamer(*arm, streamer_cfg);
+  sim_streamer::UdpStreamer streamer(*arm, streamer_cfg);
   REQUIRE(streamer.open().is_ok());
   std::atomic<bool> stop{false};
   std::thread robot_thread([&] {

@@ -15,9 +15,9 @@
 #include <string>
 #include <vector>
 
+#include "firmware_sim/backend/sim_robot_io.h"
 #include "robot_io/crtk_json.h"
 #include "robot_io/dvrk_robot_io.h"
-#include "firmware_sim/backend/sim_robot_io.h"
 #include "support/shipped_config.h"
 #include "udp_test_peer.h"
 
@@ -101,18 +101,19 @@ class FakeArm final : public RobotIo {
 };
 
 // The simulated arm of firmware_sim, configured and active, DISABLED.
-std::unique_ptr<SimRobotIo> active_sim_arm(std::uint64_t seed = 1) {
+std::unique_ptr<sim_backend::SimRobotIo> active_sim_arm(std::uint64_t seed = 1) {
   SimRobotIoConfig sim_cfg;
   sim_cfg.config_file = default_firmware_sim_config_path(shipped_config_dir());
   sim_cfg.seed = seed;
-  std::unique_ptr<SimRobotIo> arm = make_sim_robot_io(sim_cfg, shipped_config_dir());
+  std::unique_ptr<sim_backend::SimRobotIo> arm =
+      sim_backend::make_sim_robot_io(sim_cfg, shipped_config_dir());
   REQUIRE(arm->configure().is_ok());
   REQUIRE(arm->activate().is_ok());
   return arm;
 }
 
-StreamerConfig arm_streamer(std::uint16_t port, bool event_only = false) {
-  StreamerConfig c;
+sim_streamer::StreamerConfig arm_streamer(std::uint16_t port, bool event_only = false) {
+  sim_streamer::StreamerConfig c;
   c.ip = "127.0.0.1";
   c.port = port;
   c.read_commands = {{"measured_js", "prmStateJoint"},
@@ -129,8 +130,8 @@ StreamerConfig arm_streamer(std::uint16_t port, bool event_only = false) {
   return c;
 }
 
-StreamerConfig system_streamer(std::uint16_t port) {
-  StreamerConfig c;
+sim_streamer::StreamerConfig system_streamer(std::uint16_t port) {
+  sim_streamer::StreamerConfig c;
   c.ip = "127.0.0.1";
   c.port = port;
   c.read_commands = {{"calibration_mode", "mtsBool"}};
@@ -138,8 +139,8 @@ StreamerConfig system_streamer(std::uint16_t port) {
   return c;
 }
 
-UdpStreamerConfig config_for(std::uint16_t client_port, std::uint64_t seed = 1) {
-  UdpStreamerConfig cfg;
+sim_streamer::UdpStreamerConfig config_for(std::uint16_t client_port, std::uint64_t seed = 1) {
+  sim_streamer::UdpStreamerConfig cfg;
   cfg.arm = arm_streamer(client_port);
   cfg.faults.seed = seed;
   return cfg;
@@ -152,7 +153,7 @@ std::string encode(const crtk_json::CommandItem& c) {
 }
 
 // Runs `periods` streamer periods (10 ms each) from `now`, a millisecond at a time.
-Timestamp run_periods(UdpStreamer& streamer, Timestamp now, int periods) {
+Timestamp run_periods(sim_streamer::UdpStreamer& streamer, Timestamp now, int periods) {
   for (int i = 0; i < periods * 10; ++i) {
     now += 1ms;
     (void)streamer.step(now);
@@ -161,7 +162,8 @@ Timestamp run_periods(UdpStreamer& streamer, Timestamp now, int periods) {
 }
 
 // Steps until the streamer has received `count` datagrams (wall timeout 2 s).
-Timestamp step_until_received(UdpStreamer& streamer, Timestamp now, std::uint64_t count) {
+Timestamp step_until_received(sim_streamer::UdpStreamer& streamer, Timestamp now,
+                              std::uint64_t count) {
   const auto deadline = std::chrono::steady_clock::now() + 2s;
   now = run_periods(streamer, now, 1);
   while (streamer.counters().datagrams_received < count &&
@@ -190,7 +192,8 @@ std::multiset<std::string> item_names(const std::vector<std::string>& datagrams)
 
 TEST_CASE("streamer: upstream's config format, comments and a string port, errors named",
           "[streamer]") {
-  const StreamerConfig c = parse_streamer_config(R"(/* -*- Mode: Javascript -*- */
+  const sim_streamer::StreamerConfig c =
+      sim_streamer::parse_streamer_config(R"(/* -*- Mode: Javascript -*- */
 {
     "ip": "127.0.0.1",
     "port": "48051",
@@ -199,7 +202,7 @@ TEST_CASE("streamer: upstream's config format, comments and a string port, error
     "write-commands": [ { "name": "servo_jp", "type": "prmPositionJointSet" } ],
     "write-events": ["operating_state"]
 })",
-                                                 "streamerPSM1.json");
+                                          "streamerPSM1.json");
   CHECK(c.ip == "127.0.0.1");
   CHECK(c.port == 48051);
   REQUIRE(c.read_commands.size() == 1);
@@ -208,35 +211,36 @@ TEST_CASE("streamer: upstream's config format, comments and a string port, error
   CHECK(c.write_events == std::vector<std::string>{"operating_state"});
   // The deprecated "data" key of older files is read too.
   CHECK(
-      parse_streamer_config(
+      sim_streamer::parse_streamer_config(
           R"({"ip":"127.0.0.1","port":"48052","data":[{"name":"measured_js","type":"prmStateJoint"}]})",
           "f")
           .read_commands.size() == 1);
-  CHECK_THROWS_WITH(parse_streamer_config(R"({"port":"1"})", "f.json"),
+  CHECK_THROWS_WITH(sim_streamer::parse_streamer_config(R"({"port":"1"})", "f.json"),
                     Catch::Contains("f.json") && Catch::Contains("\"ip\""));
-  CHECK_THROWS_WITH(parse_streamer_config(R"({"ip":"127.0.0.1","port":"99999"})", "f"),
-                    Catch::Contains("port"));
   CHECK_THROWS_WITH(
-      parse_streamer_config(R"({"ip":"127.0.0.1","port":"1","read-commands":[{"name":"x"}]})", "f"),
-      Catch::Contains("\"type\""));
-  CHECK(load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
-                             "config/dvrk/streamer-PSM1.json")
+      sim_streamer::parse_streamer_config(R"({"ip":"127.0.0.1","port":"99999"})", "f"),
+      Catch::Contains("port"));
+  CHECK_THROWS_WITH(sim_streamer::parse_streamer_config(
+                        R"({"ip":"127.0.0.1","port":"1","read-commands":[{"name":"x"}]})", "f"),
+                    Catch::Contains("\"type\""));
+  CHECK(sim_streamer::load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                           "config/dvrk/streamer-PSM1.json")
             .read_commands.size() == 6);
   // What the simulated arm cannot serve is refused at once.
   FakeArm arm;
-  UdpStreamerConfig bad = config_for(1);
+  sim_streamer::UdpStreamerConfig bad = config_for(1);
   bad.arm.read_commands.push_back({"body/measured_cf", "prmForceCartesianGet"});
-  CHECK_THROWS_WITH(UdpStreamer(arm, bad), Catch::Contains("body/measured_cf"));
+  CHECK_THROWS_WITH(sim_streamer::UdpStreamer(arm, bad), Catch::Contains("body/measured_cf"));
   bad = config_for(1);
   bad.arm.read_commands[0].type = "prmPositionCartesianGet";
-  CHECK_THROWS_WITH(UdpStreamer(arm, bad), Catch::Contains("prmStateJoint"));
+  CHECK_THROWS_WITH(sim_streamer::UdpStreamer(arm, bad), Catch::Contains("prmStateJoint"));
 }
 
 TEST_CASE("streamer: only the configured read commands, to the destination, from an ephemeral port",
           "[streamer]") {
   FakeArm arm;
   UdpTestPeer client;  // binds the port the streamer sends to
-  UdpStreamer streamer(arm, config_for(client.port()));
+  sim_streamer::UdpStreamer streamer(arm, config_for(client.port()));
   REQUIRE(streamer.open().is_ok());
   CHECK(streamer.arm_port() == 0);  // not bound before it sends
   Timestamp now = run_periods(streamer, Timestamp{0}, 3);
@@ -259,10 +263,10 @@ TEST_CASE("streamer: measured_cp includes the base frame, local/measured_cp does
           "[streamer]") {
   FakeArm arm;
   UdpTestPeer client;
-  UdpStreamerConfig cfg = config_for(client.port());
+  sim_streamer::UdpStreamerConfig cfg = config_for(client.port());
   cfg.arm.read_commands = {{"measured_cp", "prmPositionCartesianGet"},
                            {"local/measured_cp", "prmPositionCartesianGet"}};
-  UdpStreamer streamer(arm, cfg);
+  sim_streamer::UdpStreamer streamer(arm, cfg);
   REQUIRE(streamer.open().is_ok());
   run_periods(streamer, Timestamp{0}, 1);
   const std::vector<std::string> got = client.drain();
@@ -271,19 +275,19 @@ TEST_CASE("streamer: measured_cp includes the base frame, local/measured_cp does
     const Result<crtk_json::RobotItem> item = crtk_json::decode_robot_item(d);
     REQUIRE(item.is_ok());
     const auto& cp = std::get<crtk_json::CartesianItem>(*item);
-    const Pose expected = cp.local ? Pose::Identity() : UdpStreamer::base_frame();
+    const Pose expected = cp.local ? Pose::Identity() : sim_streamer::UdpStreamer::base_frame();
     CHECK(cp.value.X_RK.isApprox(expected, 1e-12));
   }
 }
 
 TEST_CASE("streamer: operating_state as an event fires on change only", "[streamer]") {
-  std::unique_ptr<SimRobotIo> arm = active_sim_arm();
+  std::unique_ptr<sim_backend::SimRobotIo> arm = active_sim_arm();
   UdpTestPeer client;
   UdpTestPeer system_client;
-  UdpStreamerConfig cfg;
+  sim_streamer::UdpStreamerConfig cfg;
   cfg.arm = arm_streamer(client.port(), /*event_only=*/true);
   cfg.system = system_streamer(system_client.port());
-  UdpStreamer streamer(*arm, cfg);
+  sim_streamer::UdpStreamer streamer(*arm, cfg);
   REQUIRE(streamer.open().is_ok());
   Timestamp now = run_periods(streamer, Timestamp{0}, 20);
   // The state the streamer found is never sent: a late client cannot learn it.
@@ -309,7 +313,7 @@ TEST_CASE("streamer: commands from whoever sends, bursts, void payloads, strings
           "[streamer]") {
   FakeArm arm;
   UdpTestPeer client;
-  UdpStreamer streamer(arm, config_for(client.port()));
+  sim_streamer::UdpStreamer streamer(arm, config_for(client.port()));
   REQUIRE(streamer.open().is_ok());
   Timestamp now = run_periods(streamer, Timestamp{0}, 1);
   REQUIRE(!client.drain().empty());
@@ -349,7 +353,7 @@ TEST_CASE("streamer: every datagram received re-targets the stream to its sender
   FakeArm arm;
   UdpTestPeer client;
   UdpTestPeer other;
-  UdpStreamer streamer(arm, config_for(client.port()));
+  sim_streamer::UdpStreamer streamer(arm, config_for(client.port()));
   REQUIRE(streamer.open().is_ok());
   Timestamp now = run_periods(streamer, Timestamp{0}, 1);
   REQUIRE(!client.drain().empty());
@@ -362,12 +366,12 @@ TEST_CASE("streamer: every datagram received re-targets the stream to its sender
 }
 
 TEST_CASE("streamer: system streamer power_on, home (enabling first), power_off", "[streamer]") {
-  std::unique_ptr<SimRobotIo> arm = active_sim_arm();
+  std::unique_ptr<sim_backend::SimRobotIo> arm = active_sim_arm();
   UdpTestPeer client;
   UdpTestPeer system_client;
-  UdpStreamerConfig cfg = config_for(client.port());
+  sim_streamer::UdpStreamerConfig cfg = config_for(client.port());
   cfg.system = system_streamer(system_client.port());
-  UdpStreamer streamer(*arm, cfg);
+  sim_streamer::UdpStreamer streamer(*arm, cfg);
   REQUIRE(streamer.open().is_ok());
   Timestamp now = run_periods(streamer, Timestamp{0}, 1);
   const std::vector<std::string> beats = system_client.drain();
@@ -392,14 +396,14 @@ TEST_CASE("streamer: injected faults are repeatable for a seed", "[streamer]") {
   const auto run = [](std::uint64_t seed) {
     FakeArm arm;
     UdpTestPeer client;
-    UdpStreamerConfig cfg = config_for(client.port(), seed);
+    sim_streamer::UdpStreamerConfig cfg = config_for(client.port(), seed);
     cfg.faults.drop_probability = 0.2;
     cfg.faults.duplicate_probability = 0.2;
     cfg.faults.reorder_probability = 0.2;
-    UdpStreamer streamer(arm, cfg);
+    sim_streamer::UdpStreamer streamer(arm, cfg);
     REQUIRE(streamer.open().is_ok());
     run_periods(streamer, Timestamp{0}, 50);
-    const UdpStreamerCounters& c = streamer.counters();
+    const sim_streamer::UdpStreamerCounters& c = streamer.counters();
     return std::vector<std::uint64_t>{c.injected_drops, c.injected_duplicates, c.injected_reorders,
                                       c.datagrams_sent};
   };
@@ -408,8 +412,8 @@ TEST_CASE("streamer: injected faults are repeatable for a seed", "[streamer]") {
   CHECK(a[0] > 0);
   CHECK(a[1] > 0);
   CHECK(a[2] > 0);
-  CHECK_THROWS(UdpStreamer(*std::make_unique<FakeArm>(), [] {
-    UdpStreamerConfig c = config_for(1);
+  CHECK_THROWS(sim_streamer::UdpStreamer(*std::make_unique<FakeArm>(), [] {
+    sim_streamer::UdpStreamerConfig c = config_for(1);
     c.faults.drop_probability = 2.0;
     return c;
   }()));
@@ -420,8 +424,8 @@ namespace {
 // One thread, one simulated time line for both ends: the streamer's arm and the client share
 // `now`, so the run is deterministic apart from the loopback delivery itself.
 struct InProcessDvrk {
-  std::unique_ptr<SimRobotIo> arm;
-  std::unique_ptr<UdpStreamer> streamer;
+  std::unique_ptr<sim_backend::SimRobotIo> arm;
+  std::unique_ptr<sim_streamer::UdpStreamer> streamer;
   std::unique_ptr<DvrkRobotIo> client;
   Timestamp now{0};
   Timestamp newest_stamp{-1};
@@ -439,17 +443,18 @@ struct InProcessDvrk {
     client = std::make_unique<DvrkRobotIo>(client_cfg);
     REQUIRE(client->configure().is_ok());
     REQUIRE(client->activate().is_ok());
-    UdpStreamerConfig cfg;
-    cfg.arm = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
-                                   (upstream_example ? "tests/data/dvrk/streamerPSM1-upstream.json"
-                                                     : "config/dvrk/streamer-PSM1.json"));
+    sim_streamer::UdpStreamerConfig cfg;
+    cfg.arm = sim_streamer::load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                                 (upstream_example
+                                                      ? "tests/data/dvrk/streamerPSM1-upstream.json"
+                                                      : "config/dvrk/streamer-PSM1.json"));
     cfg.arm.port = client->arm_port();
     if (!upstream_example) {
-      cfg.system = load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
-                                        "config/dvrk/streamer-system.json");
+      cfg.system = sim_streamer::load_streamer_config(std::filesystem::path(NEEDLEPICK_SOURCE_DIR) /
+                                                      "config/dvrk/streamer-system.json");
       cfg.system->port = client->system_port();
     }
-    streamer = std::make_unique<UdpStreamer>(*arm, cfg);
+    streamer = std::make_unique<sim_streamer::UdpStreamer>(*arm, cfg);
     REQUIRE(streamer->open().is_ok());
   }
 

@@ -14,7 +14,7 @@
 #include "unit/firmware_sim/render_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 namespace {
 
@@ -59,7 +59,7 @@ struct Bench {
     const Vector3 p_E_rcm = X_EW * scene.X_RW().inverse().translation();
     const Vector3 dir = (p_E_tip - p_E_rcm).normalized();
     const double jaw_length = scene.config().instrument.jaw.length_m;
-    InstrumentInView inst = firmware_sim::testing::instrument_along(
+    InstrumentInView inst = sim_world::testing::instrument_along(
         p_E_tip - (0.0091 + jaw_length) * dir, dir, 0.5, jaw_length);
     inst.p_E_rcm = p_E_rcm;
     return inst;
@@ -280,7 +280,7 @@ TEST_CASE("validate names the bad field", "[vision][tool_marker]") {
                                           Catch::Contains(std::string(bad.field)));
 
   SECTION("and the constructor validates") {
-    const StereoRig rig = firmware_sim::testing::shipped_rig();
+    const StereoRig rig = sim_world::testing::shipped_rig();
     const Triangulator triangulator(rig);
     CHECK_THROWS_AS(ToolMarkerObserver(rig, triangulator, config), std::invalid_argument);
   }
