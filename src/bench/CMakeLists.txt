@@ -14,7 +14,7 @@ add_library(needlepick_bench
   tracking_score.cc)
 target_include_directories(needlepick_bench PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(needlepick_bench PUBLIC needlepick_kinematics needlepick_vision
-  needlepick_calibration needlepick_robot_io needlepick_firmware_renderer needlepick_data_paths
+  needlepick_calibration needlepick_robot_io needlepick_sim_arm needlepick_sim_render needlepick_data_paths
   ${OpenCV_LIBS})
 # OpenCV headers are system headers so that their warnings do not fail our -Werror build.
 target_include_directories(needlepick_bench SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

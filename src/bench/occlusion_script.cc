@@ -4,7 +4,7 @@
 #include <cmath>
 #include <random>
 
-#include "firmware_sim/assistant_motion.h"
+#include "firmware_sim/world/assistant_motion.h"
 
 namespace needlepick::bench {
 
@@ -46,11 +46,11 @@ Vector3 OcclusionScript::wrist_E(double t_s, const std::array<Vector3, kMarkerCo
     const Vector3 out(x - side_ * kDriftHalf_m, h, e.depth_m);
     const double tau = t_s - e.t_start_s;
     if (tau < kMoveS) {
-      at = park + firmware_sim::min_jerk(tau / kMoveS) * (in - park);
+      at = park + sim_world::min_jerk(tau / kMoveS) * (in - park);
     } else if (tau < kMoveS + e.dwell_s) {
       at = in + ((tau - kMoveS) / e.dwell_s) * (out - in);
     } else {
-      at = out + firmware_sim::min_jerk((tau - kMoveS - e.dwell_s) / kMoveS) * (park - out);
+      at = out + sim_world::min_jerk((tau - kMoveS - e.dwell_s) / kMoveS) * (park - out);
     }
     break;
   }

@@ -59,8 +59,7 @@ void PeerTracker::step(const cv::Mat& left, const cv::Mat& right, Timestamp stam
 }
 
 PeerTracker::Boxes initial_boxes(const StereoRig& rig, const NeedleModel& model,
-                                 const firmware_sim::RenderTruth& truth,
-                                 double min_side_px_at_640) {
+                                 const sim_world::RenderTruth& truth, double min_side_px_at_640) {
   const double scale = static_cast<double>(rig.image_size().width) / 640.0;
   const int min_side_px = static_cast<int>(std::lround(min_side_px_at_640 * scale));
   const double half_band = 0.5 * model.config().marker_band_length_m / model.config().arc_length_m;

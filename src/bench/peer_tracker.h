@@ -10,7 +10,7 @@
 #include <string>
 
 #include "core/time.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "vision/needle_estimator.h"
 #include "vision/needle_model.h"
 #include "vision/stereo_rig.h"
@@ -59,7 +59,7 @@ class PeerTracker {
 /// centre, with each side at least `min_side_px_at_640` (scaled with the image width) so that
 /// a correlation filter gets the context it needs around a 13 x 5 px band.
 PeerTracker::Boxes initial_boxes(const StereoRig& rig, const NeedleModel& model,
-                                 const firmware_sim::RenderTruth& truth, double min_side_px_at_640);
+                                 const sim_world::RenderTruth& truth, double min_side_px_at_640);
 
 /// The default smallest side of a peer's initial box at 640 px width. From a sweep over
 /// 8–64 px on the default sequence (docs/tracking.md): CSRT hardly depends on it (its own

@@ -25,7 +25,7 @@ double fraction(std::size_t n, std::size_t of) {
                  : static_cast<double>(n) / static_cast<double>(of);
 }
 
-FrameTruth frame_truth(const firmware_sim::RenderTruth& truth) {
+FrameTruth frame_truth(const sim_world::RenderTruth& truth) {
   FrameTruth t;
   t.index = truth.frame_index;
   t.p_E_markers = truth.p_E_markers;

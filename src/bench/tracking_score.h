@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "core/frames.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "vision/needle_estimator.h"
 #include "vision/needle_model.h"
 #include "vision/triangulator.h"
@@ -48,7 +48,7 @@ struct FrameTruth {
 /// The truth of a rendered frame: a marker is hidden when less than kHiddenBelowVisibility of
 /// its band is visible in either eye (or the needle is not in the scene), partly hidden below
 /// kPartlyHiddenBelowVisibility.
-FrameTruth frame_truth(const firmware_sim::RenderTruth& truth);
+FrameTruth frame_truth(const sim_world::RenderTruth& truth);
 
 /// Frames from a reappearance to the first correct detection; reappearances that end hidden
 /// again, or with the sequence, before any correct detection count as not recovered.

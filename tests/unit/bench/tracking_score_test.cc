@@ -35,7 +35,7 @@ Markers3d measured_at_truth(const FrameTruth& truth) {
 
 TEST_CASE("frame_truth hides a marker seen by less than half its band in either eye",
           "[bench][score]") {
-  firmware_sim::RenderTruth truth;
+  sim_world::RenderTruth truth;
   truth.frame_index = 7;
   truth.needle_present = true;
   for (std::size_t i = 0; i < kMarkerCount; ++i) {

@@ -1,14 +1,15 @@
-#include "firmware_sim/arm_accuracy.h"
+#include "firmware_sim/arm/arm_accuracy.h"
 
 #include <catch2/catch.hpp>
 #include <stdexcept>
 
 #include "arm_test_support.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/scene_config.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_world;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

@@ -1,15 +1,15 @@
-#include "firmware_sim/cable_error_model.h"
+#include "firmware_sim/arm/cable_error_model.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <random>
 
 #include "arm_test_support.h"
-#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/arm/psm_arm.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

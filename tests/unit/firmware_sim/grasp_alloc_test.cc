@@ -5,14 +5,14 @@
 #include <cmath>
 #include <memory>
 
-#include "firmware_sim/grasp_model.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/grasp_model.h"
+#include "firmware_sim/world/scene_config.h"
 #include "scene_test_support.h"
 #include "support/allocation_counter.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using needlepick::firmware_sim::testing::square_grasp_X_TN;
+using namespace needlepick::sim_world;
+using needlepick::sim_world::testing::square_grasp_X_TN;
 
 TEST_CASE("The per-tick contact path makes no heap allocation",
           "[firmware_sim][grasp][contact][alloc]") {

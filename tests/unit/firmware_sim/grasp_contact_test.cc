@@ -5,12 +5,12 @@
 #include <cmath>
 #include <random>
 
-#include "firmware_sim/grasp_model.h"
-#include "firmware_sim/scene_config.h"
+#include "firmware_sim/world/grasp_model.h"
+#include "firmware_sim/world/scene_config.h"
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 using testing::kDeg;
 using testing::square_grasp_X_TN;
 

@@ -1,4 +1,4 @@
-#include "firmware_sim/grasp_outcome.h"
+#include "firmware_sim/world/grasp_outcome.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -8,8 +8,8 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using needlepick::firmware_sim::testing::kDeg;
+using namespace needlepick::sim_world;
+using needlepick::sim_world::testing::kDeg;
 
 namespace {
 

@@ -1,4 +1,4 @@
-#include "firmware_sim/judge.h"
+#include "firmware_sim/arm/judge.h"
 
 #include <catch2/catch.hpp>
 #include <numbers>
@@ -6,8 +6,8 @@
 #include "arm_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 namespace {
 

@@ -1,4 +1,4 @@
-#include "firmware_sim/needle.h"
+#include "firmware_sim/world/needle.h"
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -9,7 +9,7 @@
 #include "scene_test_support.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
+using namespace needlepick::sim_world;
 
 namespace {
 

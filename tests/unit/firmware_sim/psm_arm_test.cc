@@ -1,4 +1,4 @@
-#include "firmware_sim/psm_arm.h"
+#include "firmware_sim/arm/psm_arm.h"
 
 #include <atomic>
 #include <catch2/catch.hpp>
@@ -14,8 +14,8 @@
 #include "support/allocation_counter.h"
 
 using namespace needlepick;
-using namespace needlepick::firmware_sim;
-using namespace needlepick::firmware_sim::test;
+using namespace needlepick::sim_arm;
+using namespace needlepick::sim_arm::test;
 
 using needlepick::testing::allocation_count;
 

@@ -7,13 +7,13 @@
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
-#include "firmware_sim/render_config.h"
-#include "firmware_sim/scene.h"
-#include "firmware_sim/stereo_renderer.h"
+#include "firmware_sim/world/render_config.h"
+#include "firmware_sim/world/scene.h"
+#include "firmware_sim/world/stereo_renderer.h"
 #include "support/shipped_config.h"
 #include "vision/stereo_rig.h"
 
-namespace needlepick::firmware_sim::testing {
+namespace needlepick::sim_world::testing {
 
 inline StereoRig shipped_rig() {
   return StereoRig::load(default_camera_calibration_path(shipped_config_dir()));
@@ -101,4 +101,4 @@ inline double nearest_blob(const std::vector<Blob>& found, const cv::Point2d& p)
   return best;
 }
 
-}  // namespace needlepick::firmware_sim::testing
+}  // namespace needlepick::sim_world::testing
