@@ -8,11 +8,16 @@ add_library(needlepick_vision
   image_sequence_stereo_source.cc
   marker_detector.cc
   mcap_stereo_source.cc
+  marker_identifier.cc
+  marker_track.cc
   marker_tracker.cc
+  marker_tracker_config.cc
   needle_estimator.cc
   needle_model.cc
   perception.cc
+  reacquisition.cc
   stereo_resync.cc
+  stereo_matcher.cc
   stereo_rig.cc
   stereo_source.cc
   tool_marker_observer.cc

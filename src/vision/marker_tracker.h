@@ -1,5 +1,10 @@
 // Stereo tracking-by-detection of the three needle markers.
 //
+// The parts: MarkerTrack (one marker in one eye), StereoMatcher (epipolar pairing and the partly
+// hidden band test), MarkerIdentifier (names from geometry and memory) and Reacquisition
+// (windows for lost markers). Each frame the tracker chooses one SearchMode, reported in the
+// observation.
+//
 // Automatic mode: a full-image search initialises; afterwards each marker in each eye is
 // predicted by a constant-velocity Kalman filter (cv::KalmanFilter) and detected only inside its
 // predicted window. Identities come from the needle geometry: candidate left/right pairs are
@@ -33,66 +38,21 @@
 #pragma once
 
 #include <array>
-#include <opencv2/video/tracking.hpp>
-#include <string>
 #include <vector>
 
 #include "core/time.h"
 #include "vision/marker_detector.h"
+#include "vision/marker_identifier.h"
+#include "vision/marker_track.h"
+#include "vision/marker_tracker_config.h"
 #include "vision/needle_model.h"
+#include "vision/reacquisition.h"
+#include "vision/stereo_matcher.h"
 #include "vision/stereo_observation.h"
 #include "vision/stereo_rig.h"
 #include "vision/triangulator.h"
 
 namespace needlepick {
-
-struct MarkerTrackerConfig {
-  /// "automatic" or "manual" (see the file comment). Default "automatic".
-  std::string initialisation = "automatic";
-  /// Added to a marker's predicted extent on each side of its search window. Unit: px.
-  /// Default 10.
-  double window_margin_px = 10.0;
-  /// The window also grows by this many predicted position standard deviations. Default 4.
-  double window_sigma_scale = 4.0;
-  /// Largest half-size of a search window. Unit: px. Default 120.
-  double max_window_half_px = 120.0;
-  /// A marker unseen for more than this many consecutive frames is lost. Default 2.
-  int max_coast_frames = 2;
-  /// Standard deviation of the image-plane acceleration (Kalman process noise). Unit: px/s².
-  /// Default 3000.
-  double acceleration_noise_px_s2 = 3000.0;
-  /// Standard deviation of a centroid measurement. Unit: px. Default 0.5.
-  double measurement_noise_px = 0.5;
-  /// Initial velocity uncertainty of a new track. Unit: px/s. Default 500.
-  double initial_velocity_std_px_s = 500.0;
-  /// A detection farther than max(gate_px, window_sigma_scale·σ) from the prediction is not
-  /// associated with the track. Unit: px. Default 15.
-  double gate_px = 15.0;
-  /// Largest symmetric epipolar distance of a left/right pair. Unit: px. Default 2.0.
-  double epipolar_tolerance_px = 2.0;
-  /// Largest difference between a triangulated inter-marker distance and the model's.
-  /// Unit: m. Default 0.0015.
-  double distance_tolerance_m = 0.0015;
-  /// A marker's last 3D position resolves the identities of a two-marker frame for this long.
-  /// Unit: s. Default 3 (long enough to re-identify the needle after a one-second occlusion
-  /// or camera outage while the jaws hide a third marker; the distance gate below keeps it
-  /// from naming a needle that moved away).
-  double identity_memory_s = 3.0;
-  /// ... but only when the marker is within this distance of it. Unit: m. Default 0.01.
-  double identity_memory_gate_m = 0.01;
-  /// Half-size of the window in which a lost marker is re-acquired around its rigid
-  /// prediction. Unit: px. Default 60.
-  double reacquire_half_px = 60.0;
-  /// While a marker stays lost, whole images are searched on every this many frames (1: every
-  /// frame, the old behaviour). Default 5.
-  int full_search_every_frames = 5;
-  /// A band whose length in one eye is below this fraction of its length in the other eye is
-  /// taken as partly hidden there and not triangulated (see the file comment); 0 disables.
-  /// The lengths of whole bands agree within ~5 %. In [0, 1]. Default 0.9.
-  double truncation_length_ratio = 0.9;
-  /// Frame period assumed when stamps do not increase. Unit: s. Default 0.04.
-  double nominal_frame_period_s = 0.04;
-};
 
 class MarkerTracker {
  public:
@@ -115,82 +75,54 @@ class MarkerTracker {
   void reset();
 
  private:
-  struct Track {
-    cv::KalmanFilter kf;
-    bool initialised = false;  // has a state (alive or lost)
-    bool alive = false;
-    int missed = 0;
-    double half_extent_px = 6.0;
-    /// Frames since the track was (re)started on a blob.
-    int age_frames = 0;
-    /// The band's recent length when whole (0: not known yet). Unit: px.
-    double whole_length_px = 0.0;
-    cv::Point2d predicted{0.0, 0.0};
-    double sigma_px = 0.0;
-    /// A lost track's re-acquisition window for this frame (empty: none).
-    cv::Rect reacquire;
-    cv::Point2d reacquire_centre{0.0, 0.0};
-  };
-  struct IdentityMemory {
-    bool valid = false;
-    Vector3 p_E = Vector3::Zero();
-    Timestamp stamp{0};
-  };
-  struct PairCandidate {
-    int left = -1;
-    int right = -1;
-    double epipolar_px = 0.0;
-    Vector3 p_E = Vector3::Zero();
-  };
-  /// Result of associating blobs with identities in one frame.
-  struct Assignment {
-    std::array<int, kMarkerCount> left{-1, -1, -1};
-    std::array<int, kMarkerCount> right{-1, -1, -1};
-    std::array<double, kMarkerCount> innovation_left{};
-    std::array<double, kMarkerCount> innovation_right{};
+  /// This frame's whole-image search: its naming of blobs_ while `current`.
+  struct WholeSearch {
+    MarkerAssignment assignment;
+    std::size_t named = 0;
+    bool current = false;
   };
 
-  /// Some marker was triangulated no longer than `seconds` ago.
-  bool stereo_seen_within(double seconds) const;
+  SearchMode step_manual(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  SearchMode step_automatic(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
   /// `one_eye_only`: no stereo pair is left; succeed with any marker seen by one eye (its live
   /// track only, no re-acquisition).
   bool track_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
                         StereoObservation& out, bool one_eye_only = false);
+  void detect_in_windows(const cv::Mat& left, const cv::Mat& right, bool manual,
+                         MarkerAssignment& assignment);
+  /// Drops the least expected marker until the rest agree with the model; returns whether they do.
+  bool drop_least_expected(MarkerAssignment& assignment, StereoObservation& out);
+  /// Nothing paired: re-associates the eye of the youngest one-eye track without it (see .cc).
+  bool retry_without_youngest(MarkerAssignment& assignment, StereoObservation& out);
   /// Detects in whole images and names markers by geometry (and identity memory); returns how
   /// many were named in both eyes. Touches no track.
-  std::size_t search_whole_images(const cv::Mat& left, const cv::Mat& right, Assignment& best);
+  std::size_t search_whole_images(const cv::Mat& left, const cv::Mat& right, WholeSearch& whole);
   void drop_inconsistent_tracks(const StereoObservation& out);
-  bool roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
+  void roi_search(const cv::Mat& left, const cv::Mat& right, StereoObservation& out);
   /// `skip`: a marker left out (kMarkerCount: none).
-  void associate_in_windows(int eye, std::array<int, kMarkerCount>& chosen,
+  void associate_in_windows(std::size_t eye, std::array<int, kMarkerCount>& chosen,
                             std::array<double, kMarkerCount>& innovation,
-                            std::size_t skip = kMarkerCount);
+                            std::size_t skip = kMarkerCount) const;
   /// Fills `out` from `assignment`, checks epipolar and 3D consistency; returns false when the
   /// 3D geometry contradicts the model.
-  bool build_observation(const Assignment& assignment, bool check_geometry, StereoObservation& out);
+  bool build_observation(const MarkerAssignment& assignment, bool check_geometry,
+                         StereoObservation& out);
+  /// Fills one marker's per-eye observations from the assigned blobs.
+  void observe_in_eyes(std::size_t marker, const MarkerAssignment& assignment,
+                       StereoMarkerObservation& o) const;
   /// Flags the eye in which the band is partly hidden; returns false when the pair must not be
   /// triangulated for that reason.
   bool pair_is_whole(std::size_t marker, const MarkerBlob& left, const MarkerBlob& right,
                      StereoMarkerObservation& o);
-  void update_tracks(const Assignment& assignment, bool reinitialise);
-  void predict_all(double dt);
-  /// Sets each lost track's re-acquisition window; returns false when a lost marker has none.
-  bool plan_reacquisition(cv::Size image_size);
-  cv::Rect window_of(const Track& track, bool manual) const;
-  void init_track(Track& track, const MarkerBlob& blob);
-  double model_distance(std::size_t a, std::size_t b) const;
+  void update_tracks(const MarkerAssignment& assignment, bool reinitialise);
 
-  const StereoRig& rig_;
-  const NeedleModel& model_;
-  const Triangulator& triangulator_;
   MarkerTrackerConfig config_;
   bool manual_ = false;
   MarkerDetector detector_;
-  std::array<std::array<Track, kMarkerCount>, 2> tracks_;  // [eye][marker]
-  std::array<IdentityMemory, kMarkerCount> memory_;
-  /// The markers of the last frame where all three were triangulated.
-  bool have_triple_ = false;
-  std::array<Vector3, kMarkerCount> last_triple_E_{};
+  StereoMatcher matcher_;
+  MarkerIdentifier identifier_;
+  Reacquisition reacquisition_;
+  EyeTracks tracks_;  // [eye][marker]
   int frames_with_lost_ = 0;
   // Consecutive frames each marker was tracked in both eyes without a valid stereo pair.
   std::array<int, kMarkerCount> unpaired_frames_{};
@@ -204,13 +136,10 @@ class MarkerTracker {
 
   // Per-frame buffers, reused.
   std::array<std::vector<MarkerBlob>, 2> blobs_;
-  std::array<std::vector<cv::Point2d>, 2> px_;
-  std::array<std::vector<cv::Point2d>, 2> undistorted_;
   std::vector<cv::Rect> windows_;
   std::vector<PairCandidate> pairs_;
   std::vector<cv::Point2d> pair_left_, pair_right_;
-  std::vector<TriangulatedPoint> pair_points_;
-  cv::Mat measurement_;
+  std::vector<MatchedPair> matched_;
 };
 
 }  // namespace needlepick

@@ -46,13 +46,42 @@ enum class TrackerMode {
   kIdle,         // manual initialisation requested and no ROI given yet
   kTracking,     // predicted windows only
   kFullSearch,   // whole images (automatic initialisation or recovery)
-  kWindowSearch  // manual mode recovering in windows grown around the last positions
+  kWindowSearch  // other windows: ROIs, manual recovery, one-eye tracks (SearchMode says which)
 };
+
+/// The search strategy the tracker chose for this frame (see marker_tracker.h).
+enum class SearchMode {
+  kNone,              // manual initialisation requested and no ROI given yet
+  kRois,              // the user's boxes (manual initialisation)
+  kPredictedWindows,  // each track's predicted window; lost markers in re-acquisition windows
+  kGrownWindows,      // manual mode: lost markers in the largest window around their last place
+  kOneEyeWindows,     // every marker hidden in some eye: one-eye tracks followed in their windows
+  kWholeImages        // whole images, identities from the needle geometry and memory
+};
+
+/// The coarser TrackerMode that a search strategy reports.
+constexpr TrackerMode tracker_mode(SearchMode search) {
+  switch (search) {
+    case SearchMode::kNone:
+      return TrackerMode::kIdle;
+    case SearchMode::kPredictedWindows:
+      return TrackerMode::kTracking;
+    case SearchMode::kWholeImages:
+      return TrackerMode::kFullSearch;
+    case SearchMode::kRois:
+    case SearchMode::kGrownWindows:
+    case SearchMode::kOneEyeWindows:
+      return TrackerMode::kWindowSearch;
+  }
+  return TrackerMode::kIdle;
+}
 
 struct StereoObservation {
   /// Indexed by MarkerId.
   std::array<StereoMarkerObservation, kMarkerCount> markers{};
   TrackerMode mode = TrackerMode::kIdle;
+  /// The strategy behind `mode`.
+  SearchMode search = SearchMode::kNone;
   /// Markers with `stereo` set.
   std::size_t stereo_count = 0;
   /// Green blobs the detector returned in each eye this frame.

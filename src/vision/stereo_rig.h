@@ -4,6 +4,7 @@
 // writes (fields K1 D1 K2 D2 R T image_size, optionally R1 R2 P1 P2 Q).
 #pragma once
 
+#include <cstddef>
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <optional>
@@ -25,6 +26,9 @@ struct StereoRectification {
 
 /// Which eye of the rig.
 enum class Eye { kLeft = 0, kRight = 1 };
+/// Indices of the eyes in per-eye arrays ([eye]).
+inline constexpr std::size_t kLeftEye = 0;
+inline constexpr std::size_t kRightEye = 1;
 
 class StereoRig {
  public:

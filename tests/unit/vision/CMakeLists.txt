@@ -11,5 +11,10 @@ needlepick_add_test(NAME vision_test
     vision_config_test.cc
     frame_check_test.cc
     image_pose_fit_test.cc
+    marker_track_test.cc
+    stereo_matcher_test.cc
+    marker_identifier_test.cc
+    reacquisition_test.cc
+    marker_tracker_test.cc
   LIBS needlepick_vision LABELS unit)
 include(tool_marker.cmake)
