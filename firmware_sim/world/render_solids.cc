@@ -11,7 +11,7 @@ namespace {
 
 constexpr int kShift = 4;  // sub-pixel bits of the polygon vertices (1/16 px)
 constexpr double kShiftScale = 1 << kShift;
-constexpr double kMaxPx = 1e5;  // guards int overflow of the fixed-point vertices
+constexpr double kMax_px = 1e5;  // guards int overflow of the fixed-point vertices
 constexpr int kCapSides = 12;
 
 // Nested bands of a shaded cylinder, from the full silhouette inwards: each band spans
@@ -376,9 +376,9 @@ cv::Rect DrawList::project(const StereoRig& rig, Eye eye, cv::Size image_size) {
   double x_max = -x_min;
   double y_max = -x_min;
   for (cv::Point2d& p : points_px_) {
-    if (!std::isfinite(p.x) || !std::isfinite(p.y)) p = cv::Point2d(-kMaxPx, -kMaxPx);
-    p.x = std::clamp(p.x, -kMaxPx, kMaxPx);
-    p.y = std::clamp(p.y, -kMaxPx, kMaxPx);
+    if (!std::isfinite(p.x) || !std::isfinite(p.y)) p = cv::Point2d(-kMax_px, -kMax_px);
+    p.x = std::clamp(p.x, -kMax_px, kMax_px);
+    p.y = std::clamp(p.y, -kMax_px, kMax_px);
     x_min = std::min(x_min, p.x);
     y_min = std::min(y_min, p.y);
     x_max = std::max(x_max, p.x);

@@ -45,12 +45,12 @@ Vector3 OcclusionScript::wrist_E(double t_s, const std::array<Vector3, kMarkerCo
     const Vector3 in(x + side_ * kDriftHalf_m, h, e.depth_m);
     const Vector3 out(x - side_ * kDriftHalf_m, h, e.depth_m);
     const double tau = t_s - e.t_start_s;
-    if (tau < kMoveS) {
-      at = park + sim_world::min_jerk(tau / kMoveS) * (in - park);
-    } else if (tau < kMoveS + e.dwell_s) {
-      at = in + ((tau - kMoveS) / e.dwell_s) * (out - in);
+    if (tau < kMove_s) {
+      at = park + sim_world::min_jerk(tau / kMove_s) * (in - park);
+    } else if (tau < kMove_s + e.dwell_s) {
+      at = in + ((tau - kMove_s) / e.dwell_s) * (out - in);
     } else {
-      at = out + sim_world::min_jerk((tau - kMoveS - e.dwell_s) / kMoveS) * (park - out);
+      at = out + sim_world::min_jerk((tau - kMove_s - e.dwell_s) / kMove_s) * (park - out);
     }
     break;
   }

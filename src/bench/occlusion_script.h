@@ -25,7 +25,7 @@
 
 namespace needlepick::bench {
 
-constexpr double kMoveS = 0.25;           // sweep in / retreat, each
+constexpr double kMove_s = 0.25;          // sweep in / retreat, each
 constexpr double kParkLateral_m = 0.040;  // beside the needle
 constexpr double kParkUp_m = 0.015;
 constexpr double kParkDepth_m = 0.020;  // in front of the needle, towards the camera
@@ -39,7 +39,7 @@ struct OcclusionEpisode {
   double dwell_s = 0.0;
   std::size_t target = 0;
   double depth_m = 0.0;
-  double end_s() const { return t_start_s + 2.0 * kMoveS + dwell_s; }
+  double end_s() const { return t_start_s + 2.0 * kMove_s + dwell_s; }
 };
 
 /// The seeded schedule of episodes over a sequence, and the instrument's wrist point at any time.

@@ -33,7 +33,7 @@ namespace {
 using sim_world::RenderTruth;
 using SteadyTime = std::chrono::steady_clock;
 
-constexpr double kFrameRateHz = 25.0;
+constexpr double kFrameRate_hz = 25.0;
 const Duration kFramePeriod = std::chrono::milliseconds(40);
 
 double seconds_between(SteadyTime::time_point a, SteadyTime::time_point b) {
@@ -164,7 +164,7 @@ nlohmann::json run_tracking_benchmark(const BenchTrackingOptions& options) {
   sim_world::Scene scene(scene_config, options.seed);
   sim_world::StereoRenderer renderer(scene_config, rig, source_config.renderer,
                                      options.seed * 0x9e3779b97f4a7c15ULL + 1);
-  const double duration_s = options.frames / kFrameRateHz;
+  const double duration_s = options.frames / kFrameRate_hz;
   const OcclusionScript script(options.occlusion, options.seed, duration_s);
   const Pose X_ER = scene.X_RE().inverse();
   const Vector3 p_E_rcm = X_ER.translation();

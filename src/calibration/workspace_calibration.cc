@@ -11,7 +11,7 @@ namespace {
 
 /// A detection that no board pose reprojects this well is not the board asked for (a
 /// partial match of a larger board, say); good detections are at a tenth of a pixel or so.
-constexpr double kMaxReprojectionRmsPx = 2.0;
+constexpr double kMaxReprojectionRms_px = 2.0;
 
 cv::Mat to_grey(const cv::Mat& image) {
   if (image.channels() == 1) return image;
@@ -134,7 +134,7 @@ Result<WorkspaceCalibration> calibrate_workspace(const cv::Mat& left, const cv::
     sum_sq += d.dot(d);
   }
   out.reprojection_rms_px = std::sqrt(sum_sq / static_cast<double>(projected.size()));
-  if (out.reprojection_rms_px > kMaxReprojectionRmsPx) {
+  if (out.reprojection_rms_px > kMaxReprojectionRms_px) {
     return Status(StatusCode::kInvalidArgument,
                   "the board pose does not fit the detected corners (reprojection RMS " +
                       std::to_string(out.reprojection_rms_px) +

@@ -38,7 +38,7 @@ nlohmann::json optional_mm(const std::optional<double>& v, double scale = 1e3) {
 nlohmann::json vec_mm(const Vector3& v) { return {v.x() * 1e3, v.y() * 1e3, v.z() * 1e3}; }
 
 /// The paper's "failed" grasps: the tool did not reach the needle (more than 20 mm away).
-constexpr double kPaperFarMissM = 0.020;
+constexpr double kPaperFarMiss_m = 0.020;
 
 }  // namespace
 
@@ -169,7 +169,7 @@ nlohmann::json aggregate(const std::vector<TrialResult>& results, bool tool_loop
     if (r.outcome == "missed_far") ++far;
     // The paper's far misses: the tool never got near the needle.
     if ((r.outcome == "missed_near" || r.outcome == "missed_far") && r.miss_distance_m &&
-        *r.miss_distance_m > kPaperFarMissM) {
+        *r.miss_distance_m > kPaperFarMiss_m) {
       ++beyond_20mm;
     }
     if (r.table1_valid) table1_err.push_back((r.table1_reached_R - r.table1_ideal_R).norm());

@@ -27,24 +27,24 @@ namespace {
 constexpr Duration kTick = std::chrono::milliseconds(1);
 /// The arm is enabled, homed and brought to the task home within this time; the assistant
 /// starts moving the needle only after it. Unit: s.
-constexpr double kBringupS = 3.0;
+constexpr double kBringup_s = 3.0;
 /// Perception runs this long before the start command so that tracking is initialised.
-constexpr double kWarmupS = 0.4;
+constexpr double kWarmup_s = 0.4;
 /// The assistant's transition to the trial's pose begins this long after the start.
-constexpr double kMoveDelayS = 0.2;
+constexpr double kMoveDelay_s = 0.2;
 /// Camera fault episodes begin within this window after the start command (the needle's
 /// transition, the following and the approach). Unit: s.
-constexpr double kFaultWindowBeginS = 0.2;
-constexpr double kFaultWindowEndS = 3.5;
+constexpr double kFaultWindowBegin_s = 0.2;
+constexpr double kFaultWindowEnd_s = 3.5;
 /// needle_moves: the first pose is held this long before the assistant moves again. Unit: s.
-constexpr double kMoveAgainMinS = 0.7;
-constexpr double kMoveAgainMaxS = 1.5;
+constexpr double kMoveAgainMin_s = 0.7;
+constexpr double kMoveAgainMax_s = 1.5;
 /// kinematic_bias: the arm's kinematic error model scaled by this.
 constexpr double kBiasScale = 3.0;
 /// After ABORTED/FAULT the arm must stay still: watched for this long after a settling time.
-constexpr double kHoldSettleS = 0.2;
-constexpr double kHoldWatchS = 1.0;
-constexpr double kHoldStillM = 0.0005;
+constexpr double kHoldSettle_s = 0.2;
+constexpr double kHoldWatch_s = 1.0;
+constexpr double kHoldStill_m = 0.0005;
 /// A target this close to the measured joints holds rather than moves (rad, m mixed: a norm
 /// of joint differences, like the joint stage's own).
 constexpr double kHoldTargetTolerance = 1e-4;
@@ -126,12 +126,12 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
   sim_world::SceneConfig scene_config = setup.scene;
   auto& motion = scene_config.assistant;
   motion.script = sim_world::MotionScript::kWaypoints;
-  motion.waypoints.initial_hold_s = kBringupS + kWarmupS + kMoveDelayS;
+  motion.waypoints.initial_hold_s = kBringup_s + kWarmup_s + kMoveDelay_s;
   motion.waypoints.hold_min_s = 1000.0;
   motion.waypoints.hold_max_s = 1000.0;
   if (fault == FaultKind::kNeedleMoves) {
-    motion.waypoints.first_hold_min_s = kMoveAgainMinS;
-    motion.waypoints.first_hold_max_s = kMoveAgainMaxS;
+    motion.waypoints.first_hold_min_s = kMoveAgainMin_s;
+    motion.waypoints.first_hold_max_s = kMoveAgainMax_s;
   }
   sim_world::Scene scene(scene_config, seed);
 
@@ -156,16 +156,16 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
   m.perception.reset();
 
   const Duration frame_period = from_seconds(1.0 / setup.camera.frame_rate_hz);
-  const Timestamp t_start = from_seconds(kBringupS + kWarmupS);
-  const Timestamp t_perception = from_seconds(kBringupS);
+  const Timestamp t_start = from_seconds(kBringup_s + kWarmup_s);
+  const Timestamp t_perception = from_seconds(kBringup_s);
   // A trial that cannot grasp (marker_lost) must run into the task's own timeout.
   const double timeout_s =
       fault == FaultKind::kNone
           ? setup.trial_timeout_s
           : std::max(setup.trial_timeout_s, task_config.safety.task_timeout_s + 1.0);
   const Timestamp t_end = t_start + from_seconds(timeout_s);
-  CameraFaults camera_faults(fault, seed, t_start + from_seconds(kFaultWindowBeginS),
-                             t_start + from_seconds(kFaultWindowEndS), frame_period);
+  CameraFaults camera_faults(fault, seed, t_start + from_seconds(kFaultWindowBegin_s),
+                             t_start + from_seconds(kFaultWindowEnd_s), frame_period);
   if (fault != FaultKind::kNone) result.fault_schedule = camera_faults.describe(t_start);
   StereoResync resync;
 
@@ -484,8 +484,8 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
   const control::TaskState end_state = task.state();
   if (started &&
       (end_state == control::TaskState::kAborted || end_state == control::TaskState::kFault)) {
-    const Timestamp settle = now + from_seconds(kHoldSettleS);
-    const Timestamp watch_end = settle + from_seconds(kHoldWatchS);
+    const Timestamp settle = now + from_seconds(kHoldSettle_s);
+    const Timestamp watch_end = settle + from_seconds(kHoldWatch_s);
     std::optional<Vector3> tip0;
     double drift = 0.0;
     for (now += kTick; now <= watch_end; now += kTick) {
@@ -502,7 +502,7 @@ TrialResult TrialRunner::run(int index, std::uint64_t seed, const TrialMethod& m
     }
     result.hold_drift_m = drift;
     result.held_safely =
-        !task_events.empty() && !task_events.back().reason.empty() && drift < kHoldStillM;
+        !task_events.empty() && !task_events.back().reason.empty() && drift < kHoldStill_m;
   }
   if (recording) {
     for (; events_recorded < task_events.size(); ++events_recorded) {

@@ -66,7 +66,7 @@ void TrialRecording::tick(Timestamp now, const pipeline::RobotSnapshot& robot,
   server::offer_due_channels(builder_, pacer_, now, [&](int id, const server::FoxgloveMessage& m) {
     write(id, m.ns, m.payload);
   });
-  next_tick_ = now + from_seconds(server::FoxglovePacer::kPeriodS);
+  next_tick_ = now + from_seconds(server::FoxglovePacer::kPeriod_s);
 }
 
 void TrialRecording::log(Timestamp stamp, std::string_view level, const std::string& message) {

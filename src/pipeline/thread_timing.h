@@ -69,9 +69,9 @@ class ThreadTiming {
 class LatencyHistogram {
  public:
   static constexpr int kBins = 1000;
-  static constexpr double kBinS = 1e-4;
+  static constexpr double kBin_s = 1e-4;
   void add(double seconds) {
-    const int bin = std::clamp(static_cast<int>(seconds / kBinS), 0, kBins - 1);
+    const int bin = std::clamp(static_cast<int>(seconds / kBin_s), 0, kBins - 1);
     ++bins_[static_cast<std::size_t>(bin)];
     ++count_;
   }
@@ -83,9 +83,9 @@ class LatencyHistogram {
     std::uint64_t seen = 0;
     for (int i = 0; i < kBins; ++i) {
       seen += bins_[static_cast<std::size_t>(i)];
-      if (seen >= std::max<std::uint64_t>(target, 1)) return (i + 1) * kBinS;
+      if (seen >= std::max<std::uint64_t>(target, 1)) return (i + 1) * kBin_s;
     }
-    return kBins * kBinS;
+    return kBins * kBin_s;
   }
 
  private:

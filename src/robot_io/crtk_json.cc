@@ -144,8 +144,8 @@ Status read_timestamp(const json* value, const std::string& what, Timestamp& out
   if (value == nullptr) return invalid(what + " is missing");
   double s = 0.0;
   if (Status st = read_number(*value, what, s); !st) return st;
-  if (s < 0.0 || s > kMaxTimestampS) {
-    return invalid(what + " must be within [0, " + std::to_string(kMaxTimestampS) + "] s");
+  if (s < 0.0 || s > kMaxTimestamp_s) {
+    return invalid(what + " must be within [0, " + std::to_string(kMaxTimestamp_s) + "] s");
   }
   out = Timestamp{std::llround(s * 1e9)};
   return Status::ok();

@@ -7,7 +7,7 @@
 // return either a complete item or an error — never a partially filled one. They reject
 // datagrams of kMaxDatagramBytes + 1 or more bytes, JSON nested deeper than kMaxJsonDepth,
 // syntax errors, wrong types, wrong array lengths, non-finite numbers (JSON has no NaN, but
-// 1e999 overflows), timestamps outside [0, kMaxTimestampS] and rotations that are not proper
+// 1e999 overflows), timestamps outside [0, kMaxTimestamp_s] and rotations that are not proper
 // orthonormal matrices. Fields the dVRK adds that we do not use ("MovingFrame",
 // "ReferenceFrame", "AutomaticTimestamp", ...) are ignored.
 #pragma once
@@ -33,7 +33,7 @@ inline constexpr std::size_t kMaxDatagramBytes = 1022;
 inline constexpr int kMaxJsonDepth = 8;
 /// Robot timestamps are seconds since the robot process started; the bound keeps the
 /// conversion to nanoseconds (int64) well defined.
-inline constexpr double kMaxTimestampS = 1e9;
+inline constexpr double kMaxTimestamp_s = 1e9;
 /// Largest |RᵀR − I| entry (and |det R − 1|) accepted for a streamed rotation.
 inline constexpr double kRotationTolerance = 1e-6;
 

@@ -23,7 +23,7 @@ using udp_support::is_would_block;
 
 // How long the I/O thread sleeps in poll() when nothing arrives: short enough that stop() is
 // prompt, long enough to cost nothing.
-constexpr int kPollTimeoutMs = 20;
+constexpr int kPollTimeout_ms = 20;
 
 Timestamp steady_now() {
   return std::chrono::duration_cast<Duration>(std::chrono::steady_clock::now().time_since_epoch());
@@ -396,7 +396,7 @@ void DvrkLink::run() {
   fds[2] = {k.system.is_open() ? k.system.native_handle() : -1, POLLIN, 0};
   while (!stop_.load(std::memory_order_relaxed)) {
     for (pollfd& f : fds) f.revents = 0;
-    const int ready = ::poll(fds.data(), fds.size(), kPollTimeoutMs);
+    const int ready = ::poll(fds.data(), fds.size(), kPollTimeout_ms);
     if (ready < 0 && errno != EINTR) ++s.protocol.socket_errors;
     std::uint64_t wakes = 0;
     (void)!::read(k.wake_fd, &wakes, sizeof wakes);

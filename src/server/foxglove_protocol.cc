@@ -130,11 +130,11 @@ void FoxglovePacer::start(Timestamp now) {
 bool FoxglovePacer::tick(Timestamp now) {
   if (!started_ || now < next_) return false;
   const auto after = [&](double period_s) { return now + from_seconds(period_s); };
-  next_ = after(kPeriodS);
+  next_ = after(kPeriod_s);
   camera_due_ = now >= next_camera_;
-  if (camera_due_) next_camera_ = after(kCameraPeriodS);
+  if (camera_due_) next_camera_ = after(kCameraPeriod_s);
   slow_due_ = now >= next_slow_;
-  if (slow_due_) next_slow_ = after(kSlowPeriodS);
+  if (slow_due_) next_slow_ = after(kSlowPeriod_s);
   return true;
 }
 

@@ -58,7 +58,7 @@ constexpr bool foxglove_camera_channel(int id) {
 /// lock-step evaluation).
 class FoxglovePacer {
  public:
-  static constexpr double kPeriodS = 0.05, kCameraPeriodS = 0.2, kSlowPeriodS = 1.0;
+  static constexpr double kPeriod_s = 0.05, kCameraPeriod_s = 0.2, kSlowPeriod_s = 1.0;
 
   void start(Timestamp now);
   bool started() const { return started_; }

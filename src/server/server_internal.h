@@ -44,7 +44,7 @@ using Clock = std::chrono::steady_clock;
 inline const std::vector<std::string> kTopics = {"robot",  "needle", "task",
                                                  "timing", "camera", "scene"};
 /// The camera topic is rate-limited to this regardless of the subscription. Unit: Hz.
-inline constexpr double kCameraMaxHz = 5.0;
+inline constexpr double kCameraMax_hz = 5.0;
 inline constexpr auto kTick = std::chrono::milliseconds(10);
 inline constexpr auto kReplyTimeout = std::chrono::seconds(2);
 

@@ -83,7 +83,7 @@ bool Session::due(const std::string& topic, Clock::time_point now) {
   if (it == subscriptions.end()) return false;
   if (now < it->second.next) return false;
   double period = it->second.period_s;
-  if (topic == "camera") period = std::max(period, 1.0 / kCameraMaxHz);
+  if (topic == "camera") period = std::max(period, 1.0 / kCameraMax_hz);
   it->second.next =
       now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period));
   return true;

@@ -13,7 +13,7 @@ namespace {
 
 // Rounds of growing a window around blobs its edge cuts, and the least margin per round.
 constexpr int kMaxGrowRounds = 3;
-constexpr int kMinGrowMarginPx = 8;
+constexpr int kMinGrowMargin_px = 8;
 
 // Morphology on a view of a larger buffer must not read the stale pixels around the view; with
 // the default border value the window edge neither erodes nor dilates the mask, so a blob cut by
@@ -99,7 +99,7 @@ void MarkerDetector::detect_in_windows(const cv::Mat& bgr, const std::vector<cv:
       cv::Rect grown = roi;
       for (int round = 0; round < kMaxGrowRounds && !clipped_.empty(); ++round) {
         for (const cv::Rect& b : clipped_) {
-          const int margin = std::max({b.width, b.height, kMinGrowMarginPx});
+          const int margin = std::max({b.width, b.height, kMinGrowMargin_px});
           grown |=
               cv::Rect(b.x - margin, b.y - margin, b.width + 2 * margin, b.height + 2 * margin);
         }

@@ -20,7 +20,7 @@ using namespace needlepick;
 using namespace needlepick::crtk_json;
 
 bool stamp_in_range(Timestamp t) {
-  return t.count() >= 0 && t.count() <= std::llround(kMaxTimestampS * 1e9);
+  return t.count() >= 0 && t.count() <= std::llround(kMaxTimestamp_s * 1e9);
 }
 
 struct ItemInvariants {

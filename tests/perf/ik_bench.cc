@@ -39,9 +39,9 @@ namespace {
 const JointPositions kHomeSeed{0.0, 0.0, 0.12, 0.0, 0.0, 0.0};
 // "Nearby" seed = goal joints + uniform noise of this half-width: a few servo periods of motion
 // (at 1500 Hz even 1 rad/s moves 0.7 mrad per tick), generous so that it is not trivial.
-constexpr double kNearbyNoiseRad = 0.02;
-constexpr double kNearbyNoiseM = 0.002;
-constexpr double kMinInsertionM = 0.05;
+constexpr double kNearbyNoise_rad = 0.02;
+constexpr double kNearbyNoise_m = 0.002;
+constexpr double kMinInsertion_m = 0.05;
 constexpr int kWarmupSolves = 500;
 
 struct Options {
@@ -191,11 +191,11 @@ std::vector<Goal> make_goals(const PsmModel& model, int count, std::uint64_t see
     Goal g;
     for (int i = 0; i < kPsmJointCount; ++i) {
       const DhRow& row = c.joints[static_cast<std::size_t>(i)];
-      const double lo = i == kInsertionJoint ? std::max(row.lower, kMinInsertionM) : row.lower;
+      const double lo = i == kInsertionJoint ? std::max(row.lower, kMinInsertion_m) : row.lower;
       g.q[i] = std::uniform_real_distribution<double>(lo, row.upper)(rng);
     }
     for (int i = 0; i < kPsmJointCount; ++i) {
-      const double h = i == kInsertionJoint ? kNearbyNoiseM : kNearbyNoiseRad;
+      const double h = i == kInsertionJoint ? kNearbyNoise_m : kNearbyNoise_rad;
       g.nearby_seed[i] = g.q[i] + std::uniform_real_distribution<double>(-h, h)(rng);
     }
     // Every solver gets the same seed, and a seed a servo loop could hold: within limits.
@@ -358,9 +358,9 @@ int main(int argc, char** argv) {
       {"poses", options.poses},
       {"seed", options.seed},
       {"goal_joints",
-       {{"distribution", "uniform within limits"}, {"min_insertion_m", kMinInsertionM}}},
+       {{"distribution", "uniform within limits"}, {"min_insertion_m", kMinInsertion_m}}},
       {"home_seed", kHomeSeed.to_array()},
-      {"nearby_seed_noise", {{"revolute_rad", kNearbyNoiseRad}, {"insertion_m", kNearbyNoiseM}}},
+      {"nearby_seed_noise", {{"revolute_rad", kNearbyNoise_rad}, {"insertion_m", kNearbyNoise_m}}},
       {"acceptance",
        {{"position_m", config.acceptance_position_m},
         {"rotation_rad", config.acceptance_rotation_rad}}},

@@ -31,11 +31,11 @@ namespace {
 
 constexpr int kAxes = kPsmJointCount + 1;
 constexpr std::array<double, kAxes> kAmplitude{0.3, 0.2, 0.03, 0.5, 0.4, 0.4, 0.3};
-constexpr std::array<double, kAxes> kFrequencyHz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35, 0.25};
+constexpr std::array<double, kAxes> kFrequency_hz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35, 0.25};
 
 double goal_of(int axis, double home, double t) {
   const auto u = static_cast<std::size_t>(axis);
-  return home + kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequencyHz[u] * t));
+  return home + kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequency_hz[u] * t));
 }
 
 [[noreturn]] void fail(const std::string& code, const std::string& message) {

@@ -43,13 +43,13 @@ Status servo_axis(SimulatedPsm& arm, int axis, double goal) {
 // The smooth standard trajectory: every axis q_i(t) = home_i + A_i·(1 − cos 2π f_i t), which
 // starts at rest and stays within the limits.
 constexpr std::array<double, kArmAxisCount> kAmplitude{0.3, 0.2, 0.03, 0.5, 0.4, 0.4, 0.3};
-constexpr std::array<double, kArmAxisCount> kFrequencyHz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35, 0.25};
+constexpr std::array<double, kArmAxisCount> kFrequency_hz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35, 0.25};
 
 AxisVector smooth_goal(const AxisVector& home, double t) {
   AxisVector q = home;
   for (int i = 0; i < kArmAxisCount; ++i) {
     const auto u = static_cast<std::size_t>(i);
-    q[i] += kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequencyHz[u] * t));
+    q[i] += kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequency_hz[u] * t));
   }
   return q;
 }

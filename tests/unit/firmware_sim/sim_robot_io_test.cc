@@ -71,11 +71,11 @@ void enable_and_home(Loop& loop) {
 
 JointPositions smooth_goal(const JointPositions& home, double t) {
   constexpr std::array<double, kPsmJointCount> kAmplitude{0.3, 0.2, 0.03, 0.5, 0.4, 0.4};
-  constexpr std::array<double, kPsmJointCount> kFrequencyHz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35};
+  constexpr std::array<double, kPsmJointCount> kFrequency_hz{0.2, 0.25, 0.2, 0.3, 0.3, 0.35};
   JointPositions q = home;
   for (int i = 0; i < kPsmJointCount; ++i) {
     const auto u = static_cast<std::size_t>(i);
-    q[i] += kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequencyHz[u] * t));
+    q[i] += kAmplitude[u] * (1.0 - std::cos(2.0 * std::numbers::pi * kFrequency_hz[u] * t));
   }
   return q;
 }
