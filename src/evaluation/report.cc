@@ -20,10 +20,10 @@ void write_file(const std::filesystem::path& path, const std::string& content) {
 }  // namespace
 
 void write_report(const nlohmann::json& results, const std::filesystem::path& out_dir) {
-  const auto modes = report::modes_of(results);  // validate before touching the disk
-  const std::string markdown = report_markdown(results);
-  const std::string box = report::box_plot(modes);
-  const std::string grasp = report::grasp_plot(modes);
+  const report::ReportResults parsed = report::parse_report_results(results);  // before the disk
+  const std::string markdown = report::markdown(parsed);
+  const std::string box = report::box_plot(parsed.modes);
+  const std::string grasp = report::grasp_plot(parsed.modes);
   const std::string dump = results.dump(2) + "\n";
 
   std::error_code ec;

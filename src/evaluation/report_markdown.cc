@@ -68,77 +68,67 @@ void md_header(std::ostringstream& md, const std::vector<std::string>& cells,
 // ---------------------------------------------------------------------------------------------
 // report.md
 
-/// The paper's figures (D'Ettorre et al. ICRA 2018): the results' "paper" object if present.
-json paper_of(const json& results) {
-  if (results.contains("paper") && results["paper"].is_object()) return results["paper"];
-  return {{"trials", 40},
-          {"grasped", 32},
-          {"missed_near", 3},
-          {"missed_far", 5},
-          {"missed_beyond_20mm", 5},
-          {"path_error_mm", {{"mean", 3.2}}},
-          {"task_time_s", {{"mean", 8.0}}}};
-}
-
-/// One row of the summary table: where its figure is in a results object, and the goal.
+/// One row of the summary table: its figure in ReportFigures, and the goal.
 struct SummaryRow {
-  enum Kind { kCount, kMean, kInteger, kNumber };
+  enum Kind { kCount, kFixed, kInteger };
   const char* label;
   Kind kind;
-  const char* key;
+  std::optional<double> ReportFigures::*figure;
   const char* goal;
 };
 
 constexpr SummaryRow kSummaryRows[] = {
-    {"grasped/N", SummaryRow::kCount, "grasped", "\u2265 39/40 (\u2265 97.5 %)"},
-    {"suture-ready/N", SummaryRow::kCount, "suture_ready", "\u2265 90 %"},
-    {"missed < 4 mm", SummaryRow::kCount, "missed_near", "\u2013"},
-    {"missed \u2265 4 mm", SummaryRow::kCount, "missed_far", "0 (no far misses)"},
-    {"missed > 20 mm (the paper's failures)", SummaryRow::kCount, "missed_beyond_20mm", "0"},
-    {"aborted", SummaryRow::kCount, "aborted", "\u2013"},
-    {"grasp error mean (mm)", SummaryRow::kMean, "grasp_error_mm", "\u2264 1 mm"},
-    {"path error mean (mm)", SummaryRow::kMean, "path_error_mm", "\u2264 1 mm"},
-    {"Table I error mean (mm): FK of the measured joints vs the plan", SummaryRow::kMean,
-     "table1_error_mm", "\u2013"},
-    {"task time mean (s)", SummaryRow::kMean, "task_time_s", "\u2264 4 s"},
-    {"unsafe events", SummaryRow::kInteger, "unsafe_events", "\u2013"},
-    {"wall time (s)", SummaryRow::kNumber, "wall_time_s", "\u2013"},
+    {"grasped/N", SummaryRow::kCount, &ReportFigures::grasped, "\u2265 39/40 (\u2265 97.5 %)"},
+    {"suture-ready/N", SummaryRow::kCount, &ReportFigures::suture_ready, "\u2265 90 %"},
+    {"missed < 4 mm", SummaryRow::kCount, &ReportFigures::missed_near, "\u2013"},
+    {"missed \u2265 4 mm", SummaryRow::kCount, &ReportFigures::missed_far, "0 (no far misses)"},
+    {"missed > 20 mm (the paper's failures)", SummaryRow::kCount,
+     &ReportFigures::missed_beyond_20mm, "0"},
+    {"aborted", SummaryRow::kCount, &ReportFigures::aborted, "\u2013"},
+    {"grasp error mean (mm)", SummaryRow::kFixed, &ReportFigures::grasp_error_mean_mm,
+     "\u2264 1 mm"},
+    {"path error mean (mm)", SummaryRow::kFixed, &ReportFigures::path_error_mean_mm, "\u2264 1 mm"},
+    {"Table I error mean (mm): FK of the measured joints vs the plan", SummaryRow::kFixed,
+     &ReportFigures::table1_error_mean_mm, "\u2013"},
+    {"task time mean (s)", SummaryRow::kFixed, &ReportFigures::task_time_mean_s, "\u2264 4 s"},
+    {"unsafe events", SummaryRow::kInteger, &ReportFigures::unsafe_events, "\u2013"},
+    {"wall time (s)", SummaryRow::kFixed, &ReportFigures::wall_time_s, "\u2013"},
 };
 
-std::string summary_cell(const SummaryRow& row, const json& results) {
+std::string summary_cell(const SummaryRow& row, const ReportFigures& figures) {
+  const std::optional<double>& figure = figures.*row.figure;
   switch (row.kind) {
     case SummaryRow::kCount:
-      return count_of(number_at(results, {row.key}), number_at(results, {"trials"}));
-    case SummaryRow::kMean:
-      return fixed(number_at(results, {row.key, "mean"}));
+      return count_of(figure, figures.trials);
     case SummaryRow::kInteger:
-      return integer(number_at(results, {row.key}));
-    case SummaryRow::kNumber:
+      return integer(figure);
+    case SummaryRow::kFixed:
       break;
   }
-  return fixed(number_at(results, {row.key}));
+  return fixed(figure);
 }
 
-void summary_table(std::ostringstream& md, const std::vector<Mode>& modes, const json& paper) {
+void summary_table(std::ostringstream& md, const std::vector<ReportMode>& modes,
+                   const ReportFigures& paper) {
   std::vector<std::string> header{"metric"};
-  for (const Mode& m : modes) header.push_back(m.ours ? "ours (" + m.name + ")" : m.name);
+  for (const ReportMode& m : modes) header.push_back(m.ours ? "ours (" + m.name + ")" : m.name);
   header.insert(header.end(), {"paper (D'Ettorre 2018)", "goal"});
   md_header(md, header);
 
   for (const SummaryRow& row : kSummaryRows) {
     std::vector<std::string> cells{row.label};
-    for (const Mode& m : modes) cells.push_back(summary_cell(row, *m.results));
+    for (const ReportMode& m : modes) cells.push_back(summary_cell(row, m.figures));
     cells.push_back(summary_cell(row, paper));
     cells.push_back(row.goal);
     md_row(md, cells);
   }
 }
 
-void approach_table(std::ostringstream& md, const std::vector<Mode>& modes) {
+void approach_table(std::ostringstream& md, const std::vector<ReportMode>& modes) {
   md_header(md, {"axis", "run", "n", "mean", "median", "p25", "p75", "min", "max"}, 2);
   for (std::size_t axis = 0; axis < kAxes.size(); ++axis) {
-    for (const Mode& m : modes) {
-      const auto box = approach_box(m, axis);
+    for (const ReportMode& m : modes) {
+      const auto& box = m.approach_box_mm[axis];
       if (!box) {
         md_row(md, {kAxes[axis], m.loop, "0", std::string(kNoData), std::string(kNoData),
                     std::string(kNoData), std::string(kNoData), std::string(kNoData),
@@ -150,46 +140,42 @@ void approach_table(std::ostringstream& md, const std::vector<Mode>& modes) {
                   fixed(box->min), fixed(box->max)});
     }
   }
-  for (const Mode& m : modes) {
-    const json& r = *m.results;
-    md_row(md, {"norm", m.loop, "", fixed(number_at(r, {"approach_error_mm", "norm", "mean"})),
-                fixed(number_at(r, {"approach_error_mm", "norm", "median"})), "", "", "",
-                fixed(number_at(r, {"approach_error_mm", "norm", "max"}))});
+  for (const ReportMode& m : modes) {
+    const NormStats_mm& norm = m.approach_norm_mm;
+    md_row(md,
+           {"norm", m.loop, "", fixed(norm.mean), fixed(norm.median), "", "", "", fixed(norm.max)});
   }
 }
 
-void table_one(std::ostringstream& md, const Mode& mode) {
+void table_one(std::ostringstream& md, const ReportMode& mode) {
   md_header(md, {"repetition", "ideal x, y, z (mm)", "reached x, y, z (mm)", "error (mm)",
                  "paper's Table I: ideal in R (mm)", "FK reached in R (mm)", "Table I error (mm)"});
-  const json& trials = trials_of(mode);
-  const std::size_t n = std::min(kTableOneRepetitions, trials.size());
+  const std::size_t n = std::min(kTableOneRepetitions, mode.trials.size());
   std::vector<double> errors, table1;
   for (std::size_t i = 0; i < n; ++i) {
-    const json& t = trials[i];
-    const auto error = number_at(t, {"path_error_mm"});
-    if (error) errors.push_back(*error);
-    const auto t1 = number_at(t, {"table1_error_mm"});
-    if (t1) table1.push_back(*t1);
-    md_row(md, {std::to_string(i + 1), xyz(t, "ideal_W_mm"), xyz(t, "reached_W_mm"), fixed(error),
-                xyz(t, "table1_ideal_R_mm"), xyz(t, "table1_reached_R_mm"), fixed(t1)});
+    const ReportTrial& t = mode.trials[i];
+    if (t.path_error_mm) errors.push_back(*t.path_error_mm);
+    if (t.table1_error_mm) table1.push_back(*t.table1_error_mm);
+    md_row(md,
+           {std::to_string(i + 1), xyz(t.ideal_W_mm), xyz(t.reached_W_mm), fixed(t.path_error_mm),
+            xyz(t.table1_ideal_R_mm), xyz(t.table1_reached_R_mm), fixed(t.table1_error_mm)});
   }
   md_row(md, {"mean", "", "", fixed(mean_if_any(errors)), "", "", fixed(mean_if_any(table1))});
 }
 
-void trial_table(std::ostringstream& md, const Mode& mode) {
+void trial_table(std::ostringstream& md, const ReportMode& mode) {
   md_header(md,
             {"trial", "outcome", "reason", "task time (s)", "grasp error (mm)", "path error (mm)"},
             3);
-  for (const json& t : trials_of(mode)) {
-    md_row(md, {integer(number_at(t, {"trial"})), md_text(string_at(t, "outcome")),
-                md_text(string_at(t, "reason")), fixed(number_at(t, {"task_time_s"})),
-                fixed(number_at(t, {"grasp_error_mm"})), fixed(number_at(t, {"path_error_mm"}))});
+  for (const ReportTrial& t : mode.trials) {
+    md_row(md, {integer(t.trial), md_text(t.outcome), md_text(t.reason), fixed(t.task_time_s),
+                fixed(t.grasp_error_mm), fixed(t.path_error_mm)});
   }
 }
 
 // The fault campaign (`--faults`): one row per kind, then each kind's non-grasped trials.
-void fault_section(std::ostringstream& md, const json& results) {
-  if (!results.contains("faults") || !results["faults"].is_object()) return;
+
+void fault_table(std::ostringstream& md, const std::vector<ReportFault>& faults) {
   md << "\n## Fault injection\n\n"
         "Each fault kind ran the same trials with the fault injected (tool loop on; see "
         "src/evaluation/fault_injection.h). *Required* is what the controller must do: grasp "
@@ -200,56 +186,47 @@ void fault_section(std::ostringstream& md, const json& results) {
         "| fault | required | trials | grasped | suture-ready | held safely | unsafe events | "
         "met | task time mean (s) | reasons |\n"
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
-  for (const auto& [name, f] : results["faults"].items()) {
+  for (const ReportFault& f : faults) {
     std::string reasons;
-    if (f.contains("reasons") && f["reasons"].is_object()) {
-      for (const auto& [reason, count] : f["reasons"].items()) {
-        if (!reasons.empty()) reasons += ", ";
-        reasons += reason + " " + count.dump();
-      }
+    for (const auto& [reason, count] : f.reasons) {
+      if (!reasons.empty()) reasons += ", ";
+      reasons += reason + " " + count;
     }
-    md << "| " << md_cell(name) << " | " << md_cell(string_at(f, "required")) << " | "
-       << integer(number_at(f, {"trials"})) << " | " << integer(number_at(f, {"grasped"})) << " | "
-       << integer(number_at(f, {"suture_ready"})) << " | " << integer(number_at(f, {"held_safely"}))
-       << " | " << integer(number_at(f, {"unsafe_events"})) << " | "
-       << integer(number_at(f, {"met"})) << " | " << fixed(number_at(f, {"task_time_s", "mean"}))
-       << " | " << md_cell(reasons) << " |\n";
+    md << "| " << md_cell(f.name) << " | " << md_cell(f.required) << " | " << integer(f.trials)
+       << " | " << integer(f.grasped) << " | " << integer(f.suture_ready) << " | "
+       << integer(f.held_safely) << " | " << integer(f.unsafe_events) << " | " << integer(f.met)
+       << " | " << fixed(f.task_time_mean_s) << " | " << md_cell(reasons) << " |\n";
   }
-  for (const auto& [name, f] : results["faults"].items()) {
-    if (!f.contains("trial_results") || !f["trial_results"].is_array()) continue;
-    bool header = false;
-    for (const json& t : f["trial_results"]) {
-      if (t.value("outcome", "") == "suture_ready" || t.value("outcome", "") == "grasped") {
-        continue;
-      }
-      if (!header) {
-        md << "\n### " << md_text(name) << ": trials not grasped\n\n"
-           << "| trial | outcome | reason | final state | held safely | schedule |\n"
-              "|---:|---|---|---|---|---|\n";
-        header = true;
-      }
-      md << "| " << integer(number_at(t, {"trial"})) << " | " << md_cell(string_at(t, "outcome"))
-         << " | " << md_cell(string_at(t, "reason")) << " | "
-         << md_cell(string_at(t, "final_state")) << " | "
-         << (t.value("held_safely", false) ? "yes" : "no") << " | "
-         << md_cell(string_at(t, "fault_schedule")) << " |\n";
+}
+
+void fault_trials(std::ostringstream& md, const ReportFault& f) {
+  bool header = false;
+  for (const ReportFaultTrial& t : f.trial_results) {
+    if (t.outcome == "suture_ready" || t.outcome == "grasped") continue;
+    if (!header) {
+      md << "\n### " << md_text(f.name) << ": trials not grasped\n\n"
+         << "| trial | outcome | reason | final state | held safely | schedule |\n"
+            "|---:|---|---|---|---|---|\n";
+      header = true;
     }
+    md << "| " << integer(t.trial) << " | " << md_cell(t.outcome) << " | " << md_cell(t.reason)
+       << " | " << md_cell(t.final_state) << " | " << (t.held_safely ? "yes" : "no") << " | "
+       << md_cell(t.fault_schedule) << " |\n";
   }
 }
 
 }  // namespace
 
-std::string report_markdown(const json& results) {
-  const auto modes = modes_of(results);
-  const json paper = paper_of(results);
-  const json& on = results;
+namespace report {
+
+std::string markdown(const ReportResults& results) {
+  const std::vector<ReportMode>& modes = results.modes;
   std::ostringstream md;
   md << "# Autonomous needle pick-up: evaluation report\n\n";
   md << "Autonomous pick-up of a suturing needle with the simulated dVRK, reproducing the protocol "
         "of D'Ettorre et al., ICRA 2018 (32 of 40 grasps, 3.2 mm mean path error, 8 s task). "
-     << integer(number_at(on, {"trials"})) << " trials were run from seed "
-     << (on.contains("seed") && on["seed"].is_number() ? on["seed"].dump()  // u64: exact
-                                                       : std::string(kNoData))
+     << integer(modes[0].figures.trials) << " trials were run from seed "
+     << results.seed.value_or(std::string(kNoData))
      << ", with the tool loop (the tool tip's position, seen by the cameras, corrects its "
         "kinematic position online) "
      << (modes.size() > 1 && modes[1].ours ? "on and off" : modes[0].loop)
@@ -269,7 +246,7 @@ std::string report_markdown(const json& results) {
         "lengths are in mm and times in s.\n\n";
 
   md << "## Summary\n\n";
-  summary_table(md, modes, paper);
+  summary_table(md, modes, results.paper);
 
   md << "\n## Approach error per axis\n\n"
         "Signed approach error in W per axis, over the trials' samples (mm).\n\n";
@@ -277,19 +254,28 @@ std::string report_markdown(const json& results) {
   md << "\n![approach error](approach_error.svg)\n";
 
   md << "\n## Path-planning repetitions (Table I format)\n";
-  for (const Mode& m : modes) {
+  for (const ReportMode& m : modes) {
     md << "\n### " << m.name << "\n\n";
     table_one(md, m);
   }
 
   md << "\n## Per-trial results\n";
-  for (const Mode& m : modes) {
+  for (const ReportMode& m : modes) {
     md << "\n### " << m.name << "\n\n";
     trial_table(md, m);
   }
   md << "\n![grasp error](grasp_error.svg)\n";
-  fault_section(md, results);
+  if (results.faults) {
+    fault_table(md, *results.faults);
+    for (const ReportFault& f : *results.faults) fault_trials(md, f);
+  }
   return md.str();
+}
+
+}  // namespace report
+
+std::string report_markdown(const nlohmann::json& results) {
+  return report::markdown(report::parse_report_results(results));
 }
 
 }  // namespace needlepick::evaluation

@@ -91,7 +91,7 @@ std::string swatch(double x, double y, double size, std::string_view colour) {
          num(size) + "z\" fill=\"" + std::string(colour) + "\"/>";
 }
 
-void legend(Svg& svg, const std::vector<Mode>& modes, double right, double y) {
+void legend(Svg& svg, const std::vector<ReportMode>& modes, double right, double y) {
   double x = right;
   for (auto it = modes.rbegin(); it != modes.rend(); ++it) {
     x -= 12.0 + 8.0 * static_cast<double>(it->name.size()) + 16.0;
@@ -122,20 +122,14 @@ double jitter(std::size_t i) {
 
 }  // namespace
 
-std::string box_plot(const std::vector<Mode>& modes) {
+std::string box_plot(const std::vector<ReportMode>& modes) {
   constexpr double kWidth = 720.0, kHeight = 440.0;
   constexpr double kLeft = 70.0, kRight = 700.0, kTop = 60.0, kBottom = 380.0;
 
-  std::vector<std::array<std::optional<BoxStats>, 3>> boxes;
-  std::vector<std::array<std::vector<double>, 3>> samples;
   double lo = 0.0, hi = 0.0;  // the range always shows the zero line
-  for (const Mode& m : modes) {
-    auto& b = boxes.emplace_back();
-    auto& s = samples.emplace_back();
-    for (std::size_t axis = 0; axis < 3; ++axis) {
-      s[axis] = approach_samples(m, axis);
-      b[axis] = approach_box(m, axis);
-      if (b[axis]) lo = std::min(lo, b[axis]->min), hi = std::max(hi, b[axis]->max);
+  for (const ReportMode& m : modes) {
+    for (const auto& box : m.approach_box_mm) {
+      if (box) lo = std::min(lo, box->min), hi = std::max(hi, box->max);
     }
   }
   if (hi - lo < 1e-6) lo -= 1.0, hi += 1.0;
@@ -158,7 +152,7 @@ std::string box_plot(const std::vector<Mode>& modes) {
     for (std::size_t k = 0; k < modes.size(); ++k) {
       const double offset = (static_cast<double>(k) - 0.5 * static_cast<double>(modes.size() - 1));
       const double x = centre + offset * box_width * 1.35;
-      const auto& box = boxes[k][axis];
+      const auto& box = modes[k].approach_box_mm[axis];
       if (!box) {
         svg.text(x, y(0.0) - 6.0, "no data", "text-anchor=\"middle\" fill=\"#777777\"");
         continue;
@@ -183,7 +177,7 @@ std::string box_plot(const std::vector<Mode>& modes) {
               "</title></rect>");
       svg.line(x - box_width / 2.0, y(box->median), x + box_width / 2.0, y(box->median), "#111111",
                2.5);
-      const auto& points = samples[k][axis];
+      const auto& points = modes[k].approach_samples_mm[axis];
       for (std::size_t i = 0; i < points.size(); ++i) {
         svg.raw("<circle cx=\"" + num(x + jitter(i) * box_width * 0.7) + "\" cy=\"" +
                 num(y(points[i])) + "\" r=\"2.5\" fill=\"#222222\" fill-opacity=\"0.65\"/>");
@@ -196,16 +190,16 @@ std::string box_plot(const std::vector<Mode>& modes) {
   return svg.finish();
 }
 
-std::string grasp_plot(const std::vector<Mode>& modes) {
+std::string grasp_plot(const std::vector<ReportMode>& modes) {
   constexpr double kWidth = 720.0, kHeight = 380.0, kGoal_mm = 1.0;
   constexpr double kLeft = 70.0, kRight = 700.0, kMissBand = 66.0, kTop = 88.0, kBottom = 320.0;
 
   std::size_t n = 0;
   double hi = kGoal_mm;
-  for (const Mode& m : modes) {
-    n = std::max(n, trials_of(m).size());
-    for (const json& t : trials_of(m)) {
-      if (const auto e = number_at(t, {"grasp_error_mm"})) hi = std::max(hi, *e);
+  for (const ReportMode& m : modes) {
+    n = std::max(n, m.trials.size());
+    for (const ReportTrial& t : m.trials) {
+      if (t.grasp_error_mm) hi = std::max(hi, *t.grasp_error_mm);
     }
   }
   const auto ticks = nice_ticks(0.0, hi * 1.1);
@@ -236,19 +230,18 @@ std::string grasp_plot(const std::vector<Mode>& modes) {
   const double band = (kRight - kLeft) / static_cast<double>(n);
   const std::size_t label_every = (n + 19) / 20;  // at most 20 trial labels
   for (std::size_t k = 0; k < modes.size(); ++k) {
-    const json& trials = trials_of(modes[k]);
+    const std::vector<ReportTrial>& trials = modes[k].trials;
     const std::string& c = modes[k].colour;
     const double offset = (static_cast<double>(k) - 0.5 * static_cast<double>(modes.size() - 1)) *
                           std::min(band * 0.3, 8.0);
     for (std::size_t i = 0; i < trials.size(); ++i) {
-      const json& t = trials[i];
+      const ReportTrial& t = trials[i];
       const double x = kLeft + band * (static_cast<double>(i) + 0.5) + offset;
-      const auto e = number_at(t, {"grasp_error_mm"});
-      const std::string title =
-          "<title>" +
-          xml_escape("trial " + integer(number_at(t, {"trial"})) + ", " + modes[k].name + ": " +
-                     string_at(t, "outcome") + (e ? ", " + fixed(e) + " mm" : "")) +
-          "</title>";
+      const std::optional<double>& e = t.grasp_error_mm;
+      const std::string title = "<title>" +
+                                xml_escape("trial " + integer(t.trial) + ", " + modes[k].name +
+                                           ": " + t.outcome + (e ? ", " + fixed(e) + " mm" : "")) +
+                                "</title>";
       if (e) {
         svg.line(x, y(0.0), x, y(*e), c, 1.5);
         svg.raw("<circle cx=\"" + num(x) + "\" cy=\"" + num(y(*e)) + "\" r=\"3.5\" fill=\"" + c +
@@ -262,8 +255,8 @@ std::string grasp_plot(const std::vector<Mode>& modes) {
   }
   goal_line();
   for (std::size_t i = 0; i < n; i += label_every) {
-    const json& trials = trials_of(modes.front());
-    const auto trial = i < trials.size() ? number_at(trials[i], {"trial"}) : std::nullopt;
+    const std::vector<ReportTrial>& trials = modes.front().trials;
+    const auto trial = i < trials.size() ? trials[i].trial : std::nullopt;
     svg.text(kLeft + band * (static_cast<double>(i) + 0.5), kBottom + 16.0,
              trial ? integer(trial) : std::to_string(i), "text-anchor=\"middle\" font-size=\"10\"");
   }
@@ -274,7 +267,7 @@ std::string grasp_plot(const std::vector<Mode>& modes) {
 }  // namespace report
 
 std::string approach_error_svg(const nlohmann::json& results) {
-  return report::box_plot(report::modes_of(results));
+  return report::box_plot(report::parse_report_results(results).modes);
 }
 
 }  // namespace needlepick::evaluation
