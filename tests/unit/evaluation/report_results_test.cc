@@ -11,7 +11,7 @@ using nlohmann::json;
 
 namespace {
 
-json trial(int i, const char* outcome, json approach) {
+json fixture_trial(int i, const char* outcome, json approach) {
   return {{"trial", i},
           {"outcome", outcome},
           {"reason", "because"},
@@ -23,7 +23,7 @@ json trial(int i, const char* outcome, json approach) {
           {"reached_W_mm", {1.0, nullptr}}};
 }
 
-json mode(int grasped) {
+json fixture_mode(int grasped) {
   return {{"trials", 2},
           {"grasped", grasped},
           {"grasp_error_mm", {{"mean", 1.0}}},
@@ -31,8 +31,8 @@ json mode(int grasped) {
           {"approach_error_mm",
            {{"x", {{"min", -1.0}, {"p25", 0.0}, {"median", 0.5}, {"p75", 1.0}, {"max", 2.0}}},
             {"norm", {{"mean", 0.7}, {"median", 0.6}, {"max", nullptr}}}}},
-          {"trial_results", json::array({trial(0, "grasped", {0.1, 0.2, 0.3}),
-                                         trial(1, "missed_near", {0.3, nullptr, 0.5})})}};
+          {"trial_results", json::array({fixture_trial(0, "grasped", {0.1, 0.2, 0.3}),
+                                         fixture_trial(1, "missed_near", {0.3, nullptr, 0.5})})}};
 }
 
 std::string error_of(const json& results) {
@@ -47,10 +47,11 @@ std::string error_of(const json& results) {
 }  // namespace
 
 TEST_CASE("parse_report_results reads the modes in report order", "[evaluation]") {
-  json r = mode(2);
+  json r = fixture_mode(2);
   r["seed"] = 18446744073709551615ULL;
-  r["tool_loop_off"] = mode(1);
-  r["methods"] = {{"paper", mode(0)}, {"needlepick", mode(2)}, {"other", mode(1)}};
+  r["tool_loop_off"] = fixture_mode(1);
+  r["methods"] = {
+      {"paper", fixture_mode(0)}, {"needlepick", fixture_mode(2)}, {"other", fixture_mode(1)}};
   const ReportResults parsed = parse_report_results(r);
   REQUIRE(parsed.modes.size() == 4);  // "needlepick" is the top level itself
   CHECK(parsed.modes[0].name == "tool loop on");
@@ -67,7 +68,7 @@ TEST_CASE("parse_report_results reads the modes in report order", "[evaluation]"
   CHECK_FALSE(parsed.faults);
 
   SECTION("the top level with the tool loop off is named so") {
-    json off = mode(2);
+    json off = fixture_mode(2);
     off["tool_loop"] = false;
     const ReportResults one = parse_report_results(off);
     REQUIRE(one.modes.size() == 1);
@@ -77,7 +78,7 @@ TEST_CASE("parse_report_results reads the modes in report order", "[evaluation]"
 }
 
 TEST_CASE("parse_report_results keeps missing statistics missing", "[evaluation]") {
-  const ReportResults parsed = parse_report_results(mode(2));
+  const ReportResults parsed = parse_report_results(fixture_mode(2));
   const auto& m = parsed.modes.at(0);
   CHECK(m.figures.trials == 2.0);
   CHECK(m.figures.grasp_error_mean_mm == 1.0);
@@ -106,7 +107,7 @@ TEST_CASE("parse_report_results keeps missing statistics missing", "[evaluation]
   CHECK_FALSE(parsed.paper.suture_ready);
 
   SECTION("without samples the aggregates give the box") {
-    json r = mode(2);
+    json r = fixture_mode(2);
     for (auto& tr : r["trial_results"]) tr["approach_error_mm"] = nullptr;
     r["paper"] = {{"trials", 10}, {"grasped", 9}};
     const ReportResults aggregates = parse_report_results(r);
@@ -122,7 +123,7 @@ TEST_CASE("parse_report_results keeps missing statistics missing", "[evaluation]
 }
 
 TEST_CASE("parse_report_results reads the fault campaign", "[evaluation]") {
-  json r = mode(2);
+  json r = fixture_mode(2);
   r["faults"] = {{"drop",
                   {{"required", "done"},
                    {"trials", 2},
@@ -150,25 +151,25 @@ TEST_CASE("parse_report_results reads the fault campaign", "[evaluation]") {
 TEST_CASE("parse_report_results names a missing or mistyped field", "[evaluation]") {
   CHECK_THAT(error_of(json::array()), Catch::Contains("must be an object"));
   for (const char* field : {"trials", "trial_results", "approach_error_mm"}) {
-    json r = mode(2);
+    json r = fixture_mode(2);
     r.erase(field);
     CHECK(error_of(r) ==
           std::string("evaluation report: results lack the field \"") + field + "\"");
     r[field] = nullptr;
     CHECK_THAT(error_of(r), Catch::Contains("lack the field"));
   }
-  json r = mode(2);
+  json r = fixture_mode(2);
   r["trials"] = "2";
   CHECK(error_of(r) == "evaluation report: results field \"trials\" must be a number");
-  r = mode(2);
-  r["tool_loop_off"] = mode(1);
+  r = fixture_mode(2);
+  r["tool_loop_off"] = fixture_mode(1);
   r["tool_loop_off"]["approach_error_mm"] = json::array();
   CHECK(error_of(r) ==
         "evaluation report: results field \"tool_loop_off.approach_error_mm\" must be an object");
-  r = mode(2);
+  r = fixture_mode(2);
   r["methods"] = {{"paper", 3}};
   CHECK(error_of(r) == "evaluation report: results field \"methods.paper\" must be an object");
-  r = mode(2);
+  r = fixture_mode(2);
   r["faults"] = {{"drop", {{"trial_results", json::array({json::object(), {{"outcome", 1}}})}}}};
   CHECK(error_of(r) ==
         "evaluation report: results field \"faults.drop.trial_results[1].outcome\" must be a "
