@@ -145,8 +145,12 @@ std::optional<BoxStats> box_of_aggregate(const json& aggregate, const char* axis
 ReportMode mode_of(const json& r, const std::string& prefix, std::string name, std::string loop,
                    std::string colour, bool ours) {
   validate(r, prefix);
-  ReportMode mode{
-      std::move(name), std::move(loop), std::move(colour), ours, figures_of(r), {}, {}, {}, {}};
+  ReportMode mode;
+  mode.name = std::move(name);
+  mode.loop = std::move(loop);
+  mode.colour = std::move(colour);
+  mode.ours = ours;
+  mode.figures = figures_of(r);
   for (const json& t : r["trial_results"]) mode.trials.push_back(trial_of(t));
   const json& aggregate = r["approach_error_mm"];
   for (std::size_t axis = 0; axis < kAxes.size(); ++axis) {
