@@ -33,6 +33,28 @@ Matrix6 point_information(const Vector3& m_N) {
   return JtJ;
 }
 
+/// Copies the valid, finite marker positions into `p_E` and returns how many there are.
+std::size_t collect_valid_markers(const Markers3d& markers_E,
+                                  std::array<Vector3, kMarkerCount>& p_E) {
+  std::size_t count = 0;
+  for (std::size_t i = 0; i < kMarkerCount; ++i) {
+    if (markers_E[i].valid && markers_E[i].p_E.allFinite()) {
+      p_E[i] = markers_E[i].p_E;
+      ++count;
+    }
+  }
+  return count;
+}
+
+/// Summed point information of the valid markers (the partial fits' measurement term).
+Matrix6 valid_marker_information(const NeedleModel& model, const Markers3d& markers_E) {
+  Matrix6 information = Matrix6::Zero();
+  for (std::size_t i = 0; i < kMarkerCount; ++i) {
+    if (markers_E[i].valid) information += point_information(model.marker_N(kAllMarkers[i]));
+  }
+  return information;
+}
+
 void summarise(const Matrix6& cov, NeedleEstimate& est) {
   est.covariance = cov;
   est.position_std_m = std::sqrt(std::max(0.0, cov.topLeftCorner<3, 3>().trace()));
@@ -175,188 +197,241 @@ void NeedleEstimator::predict(double dt, Pose& X_pred) const {
   X_pred.translation() = X_EN_.translation() + v_E_ * dt;
 }
 
+/// One frame's inputs and timing against the filter, shared by the steps of update().
+struct NeedleEstimator::Frame {
+  const Markers3d& markers_E;
+  Timestamp stamp;
+  const StereoObservation* observation;
+  const cv::Mat* left_bgr;
+  const cv::Mat* right_bgr;
+  /// The valid, finite marker positions (only those entries are set) and how many there are.
+  std::array<Vector3, kMarkerCount> p_E{};
+  std::size_t count = 0;
+  /// Seconds since the last accepted measurement (0 when not initialised).
+  double since_measurement_s = 0.0;
+  /// Seconds since the last update (0 when not initialised).
+  double dt_s = 0.0;
+  /// The filter's pose predicted to `stamp`.
+  Pose X_pred = Pose::Identity();
+};
+
+/// One frame's pose measurement, from whichever fit applies, before the filter's outlier gate.
+struct NeedleEstimator::Measurement {
+  Pose X_EN = Pose::Identity();
+  Matrix6 covariance = Matrix6::Zero();
+  double residual_m = 0.0;
+  /// A measurement was made and is usable.
+  bool have = false;
+  /// Two or more markers' worth: refreshes the one-marker age limit.
+  bool constrained = false;
+  /// A three-marker fit is used (the only kind the rotation rate is learnt from).
+  bool whole = false;
+};
+
 NeedleEstimate NeedleEstimator::update(const Markers3d& markers_E, Timestamp stamp,
                                        const StereoObservation* observation,
                                        const cv::Mat* left_bgr, const cv::Mat* right_bgr) {
   NeedleEstimate est;
   est.stamp = stamp;
-  std::size_t count = 0;
-  std::array<Vector3, kMarkerCount> p_E;
-  for (std::size_t i = 0; i < kMarkerCount; ++i) {
-    if (markers_E[i].valid && markers_E[i].p_E.allFinite()) {
-      p_E[i] = markers_E[i].p_E;
-      ++count;
-    }
-  }
-  est.markers_used = count;
+  Frame frame{markers_E, stamp, observation, left_bgr, right_bgr};
+  frame.count = collect_valid_markers(markers_E, frame.p_E);
+  est.markers_used = frame.count;
+  start_frame(frame);
 
-  double since_measurement = 0.0;
-  if (initialised_) {
-    since_measurement = stamp > last_measurement_ ? to_seconds(stamp - last_measurement_) : 0.0;
-    if (since_measurement > config_.forget_after_s) reset();
-  }
-  const double dt = initialised_ && stamp > last_update_ ? to_seconds(stamp - last_update_) : 0.0;
-  Pose X_pred = X_EN_;
-  if (initialised_) predict(dt, X_pred);
-
-  Pose X_meas = Pose::Identity();
-  Matrix6 cov = Matrix6::Zero();
-  double residual = 0.0;
-  bool have = false;
-  bool constrained = count >= 2;
-  const bool images = image_fit_ != nullptr && observation != nullptr && config_.use_images;
-  // The image fit is available for this frame (it needs a prior).
-  const bool image_fit_possible =
-      images && initialised_ && since_measurement <= config_.partial_max_age_s;
-  bool whole = false;  // a three-marker fit is used
-  bool three_acceptable = false;
-  if (count == 3) {
-    residual = fit_three(p_E, X_meas, cov);
-    three_acceptable = residual <= config_.max_fit_residual_m && X_meas.matrix().allFinite();
-    whole = three_acceptable;
-    // A doubtful three-marker fit (one band partly hidden in a way the length test missed)
-    // is left to the image fit, which weighs each eye's view of each band.
-    if (whole && residual > config_.doubtful_fit_residual_m && image_fit_possible) whole = false;
-  }
-  // The image fit, where it applies; when it fails (a degenerate prior or observation), the
-  // frame falls back to the point fits below instead of being lost.
-  const bool try_image = !whole && image_fit_possible;
-  ImagePoseFitResult fit;
-  if (try_image) {
-    fit = image_fit_->fit(*observation, X_pred, prior_covariance(since_measurement), left_bgr,
-                          right_bgr);
-  }
-  if (whole) {
-    have = true;
-    est.state = NeedleTrackState::kTracked;
-  } else if (count == 3 && !image_fit_possible) {
-    est.state = NeedleTrackState::kTracked;  // a rejected fit and nothing to fall back on
-  } else if (try_image && fit.ok) {
-    // Four eye observations are two markers' worth, and one stereo marker with the wire on
-    // both sides of it is as good; less only carries the pose for a while.
-    constrained = fit.ok && (fit.observations >= 4 ||
-                             (fit.observations >= 2 && fit.wire_points >= kConstrainingWirePoints));
-    const bool recent_enough =
-        constrained || (config_.single_marker_max_age_s > 0.0 && stamp >= last_constrained_ &&
-                        to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s);
-    have = fit.ok && recent_enough;
-    if (have) {
-      X_meas = fit.X_EN;
-      cov = fit.covariance;
-      // The across-band RMS in pixels, as metres at the needle's depth.
-      const double depth_m = std::max(X_pred.translation().z(), 1e-3);
-      residual = fit.rms_across_px * depth_m / image_fit_->focal_length_px();
-      est.markers_used = 0;
-      est.wire_points_used = fit.wire_points;
-      for (const auto& eyes : fit.used) est.markers_used += (eyes[0] || eyes[1]) ? 1 : 0;
-    }
-    est.state = NeedleTrackState::kPartial;
-  } else if (count == 3 && three_acceptable) {
-    // The image fit failed on a doubtful three-marker frame: the three-marker fit stands.
-    whole = true;
-    have = true;
-    est.state = NeedleTrackState::kTracked;
-  } else if (count == 2 && initialised_ && since_measurement <= config_.partial_max_age_s) {
-    have = fit_two(markers_E, X_pred, X_meas, residual) && residual <= config_.max_fit_residual_m &&
-           X_meas.matrix().allFinite();
-    if (have) {
-      // The rotation about the chord is not observed: fuse the two-point information with the
-      // previous covariance, inflated by the time since (1 mm/s and 0.5 rad/s random walk).
-      Matrix6 information = Matrix6::Zero();
-      for (std::size_t i = 0; i < kMarkerCount; ++i) {
-        if (markers_E[i].valid) information += point_information(model_.marker_N(kAllMarkers[i]));
-      }
-      const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
-      const double variance = std::max(residual * residual, floor2);
-      cov = (information / variance + prior_covariance(since_measurement).inverse()).inverse();
-    }
-    est.state = NeedleTrackState::kPartial;
-  } else if (count == 1 && initialised_ && config_.single_marker_max_age_s > 0.0 &&
-             stamp >= last_constrained_ &&
-             to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s) {
-    have = fit_one(markers_E, X_pred, X_meas) && X_meas.matrix().allFinite();
-    if (have) {
-      // Only the position of one point is observed: the prior, inflated by the time since the
-      // last constrained frame, with that point's information added.
-      const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
-      Matrix6 information = Matrix6::Zero();
-      for (std::size_t i = 0; i < kMarkerCount; ++i) {
-        if (markers_E[i].valid) information += point_information(model_.marker_N(kAllMarkers[i]));
-      }
-      const Matrix6 prior = prior_covariance(to_seconds(stamp - last_constrained_));
-      cov = (information / floor2 + prior.inverse()).inverse();
-    }
-    est.state = NeedleTrackState::kPartial;
-  }
-  est.fit_residual_m = residual;
-  if (!have) {
+  const Measurement meas = measure(frame, est);
+  est.fit_residual_m = meas.residual_m;
+  if (!meas.have) {
     est.state = NeedleTrackState::kLost;
-    est.outlier = count >= 2;
+    est.outlier = frame.count >= 2;
     est.X_EN = X_EN_;
     est.X_EN_measured = X_EN_;
     return est;
   }
+  if (!correct(frame, meas, est)) return est;
 
+  covariance_ = meas.covariance;
+  last_update_ = stamp;
+  last_measurement_ = stamp;
+  if (meas.constrained) last_constrained_ = stamp;
+  last_was_three_ = meas.whole;
+  est.X_EN = X_EN_;
+  est.X_EN_measured = meas.X_EN;
+  est.v_E = v_E_;
+  est.w_E = w_E_;
+  summarise(meas.covariance, est);
+  return est;
+}
+
+void NeedleEstimator::start_frame(Frame& frame) {
+  if (initialised_) {
+    frame.since_measurement_s =
+        frame.stamp > last_measurement_ ? to_seconds(frame.stamp - last_measurement_) : 0.0;
+    if (frame.since_measurement_s > config_.forget_after_s) reset();
+  }
+  frame.dt_s =
+      initialised_ && frame.stamp > last_update_ ? to_seconds(frame.stamp - last_update_) : 0.0;
+  frame.X_pred = X_EN_;
+  if (initialised_) predict(frame.dt_s, frame.X_pred);
+}
+
+bool NeedleEstimator::single_marker_recent(Timestamp stamp) const {
+  return config_.single_marker_max_age_s > 0.0 && stamp >= last_constrained_ &&
+         to_seconds(stamp - last_constrained_) <= config_.single_marker_max_age_s;
+}
+
+NeedleEstimator::Measurement NeedleEstimator::measure(const Frame& frame,
+                                                      NeedleEstimate& est) const {
+  Measurement meas;
+  meas.constrained = frame.count >= 2;
+  const bool images = image_fit_ != nullptr && frame.observation != nullptr && config_.use_images;
+  // The image fit is available for this frame (it needs a prior).
+  const bool image_fit_possible =
+      images && initialised_ && frame.since_measurement_s <= config_.partial_max_age_s;
+  bool three_acceptable = false;
+  if (frame.count == 3) {
+    meas.residual_m = fit_three(frame.p_E, meas.X_EN, meas.covariance);
+    three_acceptable =
+        meas.residual_m <= config_.max_fit_residual_m && meas.X_EN.matrix().allFinite();
+    meas.whole = three_acceptable;
+    // A doubtful three-marker fit (one band partly hidden in a way the length test missed)
+    // is left to the image fit, which weighs each eye's view of each band.
+    if (meas.whole && meas.residual_m > config_.doubtful_fit_residual_m && image_fit_possible) {
+      meas.whole = false;
+    }
+  }
+  // The image fit, where it applies; when it fails (a degenerate prior or observation), the
+  // frame falls back to the point fits below instead of being lost.
+  const bool try_image = !meas.whole && image_fit_possible;
+  ImagePoseFitResult fit;
+  if (try_image) {
+    fit = image_fit_->fit(*frame.observation, frame.X_pred,
+                          prior_covariance(frame.since_measurement_s), frame.left_bgr,
+                          frame.right_bgr);
+  }
+  if (meas.whole) {
+    meas.have = true;
+    est.state = NeedleTrackState::kTracked;
+  } else if (frame.count == 3 && !image_fit_possible) {
+    est.state = NeedleTrackState::kTracked;  // a rejected fit and nothing to fall back on
+  } else if (try_image && fit.ok) {
+    measure_from_image(frame, fit, meas, est);
+    est.state = NeedleTrackState::kPartial;
+  } else if (frame.count == 3 && three_acceptable) {
+    // The image fit failed on a doubtful three-marker frame: the three-marker fit stands.
+    meas.whole = true;
+    meas.have = true;
+    est.state = NeedleTrackState::kTracked;
+  } else if (frame.count == 2 && initialised_ &&
+             frame.since_measurement_s <= config_.partial_max_age_s) {
+    measure_two(frame, meas);
+    est.state = NeedleTrackState::kPartial;
+  } else if (frame.count == 1 && initialised_ && single_marker_recent(frame.stamp)) {
+    measure_one(frame, meas);
+    est.state = NeedleTrackState::kPartial;
+  }
+  return meas;
+}
+
+void NeedleEstimator::measure_from_image(const Frame& frame, const ImagePoseFitResult& fit,
+                                         Measurement& meas, NeedleEstimate& est) const {
+  // Four eye observations are two markers' worth, and one stereo marker with the wire on
+  // both sides of it is as good; less only carries the pose for a while.
+  meas.constrained =
+      fit.ok && (fit.observations >= 4 ||
+                 (fit.observations >= 2 && fit.wire_points >= kConstrainingWirePoints));
+  const bool recent_enough = meas.constrained || single_marker_recent(frame.stamp);
+  meas.have = fit.ok && recent_enough;
+  if (!meas.have) return;
+  meas.X_EN = fit.X_EN;
+  meas.covariance = fit.covariance;
+  // The across-band RMS in pixels, as metres at the needle's depth.
+  const double depth_m = std::max(frame.X_pred.translation().z(), 1e-3);
+  meas.residual_m = fit.rms_across_px * depth_m / image_fit_->focal_length_px();
+  est.markers_used = 0;
+  est.wire_points_used = fit.wire_points;
+  for (const auto& eyes : fit.used) est.markers_used += (eyes[0] || eyes[1]) ? 1 : 0;
+}
+
+void NeedleEstimator::measure_two(const Frame& frame, Measurement& meas) const {
+  meas.have = fit_two(frame.markers_E, frame.X_pred, meas.X_EN, meas.residual_m) &&
+              meas.residual_m <= config_.max_fit_residual_m && meas.X_EN.matrix().allFinite();
+  if (!meas.have) return;
+  // The rotation about the chord is not observed: fuse the two-point information with the
+  // previous covariance, inflated by the time since (1 mm/s and 0.5 rad/s random walk).
+  const Matrix6 information = valid_marker_information(model_, frame.markers_E);
+  const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
+  const double variance = std::max(meas.residual_m * meas.residual_m, floor2);
+  meas.covariance =
+      (information / variance + prior_covariance(frame.since_measurement_s).inverse()).inverse();
+}
+
+void NeedleEstimator::measure_one(const Frame& frame, Measurement& meas) const {
+  meas.have = fit_one(frame.markers_E, frame.X_pred, meas.X_EN) && meas.X_EN.matrix().allFinite();
+  if (!meas.have) return;
+  // Only the position of one point is observed: the prior, inflated by the time since the
+  // last constrained frame, with that point's information added.
+  const double floor2 = config_.measurement_std_floor_m * config_.measurement_std_floor_m;
+  const Matrix6 information = valid_marker_information(model_, frame.markers_E);
+  const Matrix6 prior = prior_covariance(to_seconds(frame.stamp - last_constrained_));
+  meas.covariance = (information / floor2 + prior.inverse()).inverse();
+}
+
+bool NeedleEstimator::correct(const Frame& frame, const Measurement& meas, NeedleEstimate& est) {
   bool restart = !initialised_;
   if (initialised_) {
-    const Vector3 r_p = X_meas.translation() - X_pred.translation();
-    const Vector3 r_w = rotation_log(X_meas.linear() * X_pred.linear().transpose());
+    const Vector3 r_p = meas.X_EN.translation() - frame.X_pred.translation();
+    const Vector3 r_w = rotation_log(meas.X_EN.linear() * frame.X_pred.linear().transpose());
     // A whole three-marker fit after frames the pose was only completed from the prior (or not
     // seen at all) outranks that prediction: it restarts the filter at once.
-    const bool overrides_prediction = whole && !last_was_three_;
+    const bool overrides_prediction = meas.whole && !last_was_three_;
     if (overrides_prediction &&
         (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad)) {
       restart = true;
     } else if (r_p.norm() > config_.outlier_position_m || r_w.norm() > config_.outlier_angle_rad) {
       // A one-marker frame never restarts the filter: it cannot tell a move from a wrong marker.
-      if (count < 2 || ++outliers_in_row_ < config_.outlier_reset_frames) {
+      if (frame.count < 2 || ++outliers_in_row_ < config_.outlier_reset_frames) {
         est.state = NeedleTrackState::kLost;
         est.outlier = true;
-        est.X_EN = X_pred;
-        est.X_EN_measured = X_meas;
-        est.fit_residual_m = residual;
-        return est;
+        est.X_EN = frame.X_pred;
+        est.X_EN_measured = meas.X_EN;
+        est.fit_residual_m = meas.residual_m;
+        return false;
       }
       restart = true;
     } else {
       outliers_in_row_ = 0;
-      X_EN_.translation() = X_pred.translation() + config_.position_alpha * r_p;
-      // Renormalised so that rounding never accumulates into a non-rotation over long runs.
-      X_EN_.linear() =
-          Eigen::Quaterniond(rotation_exp(config_.rotation_alpha * r_w) * X_pred.linear())
-              .normalized()
-              .toRotationMatrix();
-      if (dt > 0.0) {
-        v_E_ += (config_.position_beta / dt) * r_p;
-        // The rotation rate is learnt only from whole three-marker fits: a partial frame's
-        // rotation leans on the prediction itself, and feeding it back makes the estimate spin
-        // while markers stay hidden.
-        if (whole) {
-          w_E_ += (config_.rotation_beta / dt) * r_w;
-        } else {
-          w_E_ *= kPartialRateDecay;
-        }
-      }
+      blend(frame, meas.whole, r_p, r_w);
     }
   }
   if (restart) {
     initialised_ = true;
     outliers_in_row_ = 0;
-    X_EN_ = X_meas;
+    X_EN_ = meas.X_EN;
     v_E_.setZero();
     w_E_.setZero();
   }
-  covariance_ = cov;
-  last_update_ = stamp;
-  last_measurement_ = stamp;
-  if (constrained) last_constrained_ = stamp;
-  last_was_three_ = whole;
-  est.X_EN = X_EN_;
-  est.X_EN_measured = X_meas;
-  est.v_E = v_E_;
-  est.w_E = w_E_;
-  summarise(cov, est);
-  return est;
+  return true;
+}
+
+void NeedleEstimator::blend(const Frame& frame, bool whole, const Vector3& r_p,
+                            const Vector3& r_w) {
+  X_EN_.translation() = frame.X_pred.translation() + config_.position_alpha * r_p;
+  // Renormalised so that rounding never accumulates into a non-rotation over long runs.
+  X_EN_.linear() =
+      Eigen::Quaterniond(rotation_exp(config_.rotation_alpha * r_w) * frame.X_pred.linear())
+          .normalized()
+          .toRotationMatrix();
+  if (frame.dt_s > 0.0) {
+    v_E_ += (config_.position_beta / frame.dt_s) * r_p;
+    // The rotation rate is learnt only from whole three-marker fits: a partial frame's
+    // rotation leans on the prediction itself, and feeding it back makes the estimate spin
+    // while markers stay hidden.
+    if (whole) {
+      w_E_ += (config_.rotation_beta / frame.dt_s) * r_w;
+    } else {
+      w_E_ *= kPartialRateDecay;
+    }
+  }
 }
 
 }  // namespace needlepick

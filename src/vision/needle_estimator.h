@@ -142,6 +142,30 @@ class NeedleEstimator {
   /// The last measurement's covariance grown by `age` seconds of random walk.
   Eigen::Matrix<double, 6, 6> prior_covariance(double age_s) const;
 
+  struct Frame;
+  struct Measurement;
+  /// Steps of update(). Forgets a stale track, then times the frame and predicts the pose to it.
+  void start_frame(Frame& frame);
+  /// The frame's measurement from the fit that applies (three points, images, two, one); sets
+  /// the estimate's state and, for the image fit, what it used.
+  Measurement measure(const Frame& frame, NeedleEstimate& est) const;
+  /// The image fit's result as the measurement, if it constrains the pose or the last
+  /// constrained frame is recent enough.
+  void measure_from_image(const Frame& frame, const ImagePoseFitResult& fit, Measurement& meas,
+                          NeedleEstimate& est) const;
+  /// Two markers: the chord fit onto the prediction, fused with the grown prior covariance.
+  void measure_two(const Frame& frame, Measurement& meas) const;
+  /// One marker: the prediction translated onto it, with the prior grown since the last
+  /// constrained frame.
+  void measure_one(const Frame& frame, Measurement& meas) const;
+  /// The outlier gate and filter correction. False when the frame is rejected as an outlier
+  /// (`est` then says so and the filter keeps its state apart from the outlier count).
+  bool correct(const Frame& frame, const Measurement& meas, NeedleEstimate& est);
+  /// The alpha-beta correction by the innovation (r_p, r_w) from the prediction.
+  void blend(const Frame& frame, bool whole, const Vector3& r_p, const Vector3& r_w);
+  /// A one-marker frame at `stamp` is still close enough to the last constrained frame.
+  bool single_marker_recent(Timestamp stamp) const;
+
   const NeedleModel& model_;
   NeedleEstimatorConfig config_;
   std::unique_ptr<ImagePoseFit> image_fit_;
