@@ -20,6 +20,48 @@ constexpr int kMinGrowMargin_px = 8;
 // the window still touches its edge and is re-measured.
 constexpr int kIsolatedBorder = cv::BORDER_CONSTANT | cv::BORDER_ISOLATED;
 
+/// Sums over one component's pixels: greenness-weighted for the centroid, unweighted for shape.
+struct BlobMoments {
+  double w_sum = 0.0, wx = 0.0, wy = 0.0;
+  double n = 0.0, sx = 0.0, sy = 0.0, sxx = 0.0, syy = 0.0, sxy = 0.0;
+};
+
+/// Greenness-weighted moments: OpenCV's component centroids weight every mask pixel equally,
+/// which throws away the sub-pixel information in the blurred, anti-aliased band edges. Shape
+/// moments stay unweighted so the elongation gate does not depend on shading.
+BlobMoments accumulate_moments(const cv::Mat& image, const cv::Mat& labels, int label,
+                               const cv::Rect& box) {
+  BlobMoments m;
+  for (int y = box.y; y < box.y + box.height; ++y) {
+    const int* lab = labels.ptr<int>(y);
+    const cv::Vec3b* px = image.ptr<cv::Vec3b>(y);
+    for (int x = box.x; x < box.x + box.width; ++x) {
+      if (lab[x] != label) continue;
+      const int g = px[x][1];
+      const int other = std::max(px[x][0], px[x][2]);
+      const double w = g > other ? static_cast<double>(g - other) : 0.0;
+      m.w_sum += w;
+      m.wx += w * x;
+      m.wy += w * y;
+      m.n += 1.0;
+      m.sx += x;
+      m.sy += y;
+      m.sxx += static_cast<double>(x) * x;
+      m.syy += static_cast<double>(y) * y;
+      m.sxy += static_cast<double>(x) * y;
+    }
+  }
+  return m;
+}
+
+/// A component box (roi coordinates) touching an edge of the roi that is not an edge of the
+/// image: the roi cuts the blob, so its measurement would be biased.
+bool cut_by_roi(const cv::Rect& box, const cv::Rect& roi, cv::Size image_size) {
+  return (box.x == 0 && roi.x > 0) || (box.y == 0 && roi.y > 0) ||
+         (box.x + box.width == roi.width && roi.x + roi.width < image_size.width) ||
+         (box.y + box.height == roi.height && roi.y + roi.height < image_size.height);
+}
+
 }  // namespace
 
 MarkerDetector::MarkerDetector(const MarkerDetectorConfig& config) : config_(config) {
@@ -130,10 +172,31 @@ void MarkerDetector::detect_in_windows(const cv::Mat& bgr, const std::vector<cv:
 bool MarkerDetector::detect_roi(const cv::Mat& bgr, const cv::Rect& roi,
                                 std::vector<MarkerBlob>& out, std::vector<cv::Rect>* clipped) {
   const cv::Mat image = bgr(roi);
+  cv::Mat labels = labels_(roi);
+  const int count = label_components(image, roi, labels);
+  bool any_clipped = false;
+  for (int label = 1; label < count; ++label) {
+    const int* s = stats_.ptr<int>(label);
+    const double area = s[cv::CC_STAT_AREA];
+    if (area < config_.min_area_px || area > config_.max_area_px) continue;
+    const cv::Rect box(s[cv::CC_STAT_LEFT], s[cv::CC_STAT_TOP], s[cv::CC_STAT_WIDTH],
+                       s[cv::CC_STAT_HEIGHT]);
+    if (area < config_.min_fill_ratio * box.area()) continue;
+    if (clipped != nullptr && cut_by_roi(box, roi, bgr.size())) {
+      clipped->push_back(box + roi.tl());
+      any_clipped = true;
+      continue;
+    }
+    MarkerBlob blob;
+    if (measure_blob(image, labels, label, box, roi.tl(), area, blob)) out.push_back(blob);
+  }
+  return any_clipped;
+}
+
+int MarkerDetector::label_components(const cv::Mat& image, const cv::Rect& roi, cv::Mat& labels) {
   cv::Mat hsv = hsv_(roi);
   cv::Mat mask = mask_(roi);
   cv::Mat tmp = mask_tmp_(roi);
-  cv::Mat labels = labels_(roi);
   cv::cvtColor(image, hsv, cv::COLOR_BGR2HSV);
   cv::inRange(hsv, hsv_low_, hsv_high_, mask);
   if (!open_kernel_.empty()) {
@@ -146,78 +209,38 @@ bool MarkerDetector::detect_roi(const cv::Mat& bgr, const cv::Rect& roi,
                      kIsolatedBorder, cv::morphologyDefaultBorderValue());
     tmp.copyTo(mask);
   }
-  const int count = cv::connectedComponentsWithStats(mask, labels, stats_, centroids_, 8, CV_32S);
-  bool any_clipped = false;
-  for (int label = 1; label < count; ++label) {
-    const int* s = stats_.ptr<int>(label);
-    const double area = s[cv::CC_STAT_AREA];
-    if (area < config_.min_area_px || area > config_.max_area_px) continue;
-    const cv::Rect box(s[cv::CC_STAT_LEFT], s[cv::CC_STAT_TOP], s[cv::CC_STAT_WIDTH],
-                       s[cv::CC_STAT_HEIGHT]);
-    if (area < config_.min_fill_ratio * box.area()) continue;
-    if (clipped != nullptr) {
-      // An edge of the roi that is not an edge of the image cuts the blob.
-      const bool cut = (box.x == 0 && roi.x > 0) || (box.y == 0 && roi.y > 0) ||
-                       (box.x + box.width == roi.width && roi.x + roi.width < bgr.cols) ||
-                       (box.y + box.height == roi.height && roi.y + roi.height < bgr.rows);
-      if (cut) {
-        clipped->push_back(box + roi.tl());
-        any_clipped = true;
-        continue;
-      }
-    }
-    // Greenness-weighted moments: OpenCV's component centroids weight every mask pixel
-    // equally, which throws away the sub-pixel information in the blurred, anti-aliased band
-    // edges. Shape moments stay unweighted so the elongation gate does not depend on shading.
-    double w_sum = 0.0, wx = 0.0, wy = 0.0;
-    double n = 0.0, sx = 0.0, sy = 0.0, sxx = 0.0, syy = 0.0, sxy = 0.0;
-    for (int y = box.y; y < box.y + box.height; ++y) {
-      const int* lab = labels.ptr<int>(y);
-      const cv::Vec3b* px = image.ptr<cv::Vec3b>(y);
-      for (int x = box.x; x < box.x + box.width; ++x) {
-        if (lab[x] != label) continue;
-        const int g = px[x][1];
-        const int other = std::max(px[x][0], px[x][2]);
-        const double w = g > other ? static_cast<double>(g - other) : 0.0;
-        w_sum += w;
-        wx += w * x;
-        wy += w * y;
-        n += 1.0;
-        sx += x;
-        sy += y;
-        sxx += static_cast<double>(x) * x;
-        syy += static_cast<double>(y) * y;
-        sxy += static_cast<double>(x) * y;
-      }
-    }
-    const double greenness = w_sum / (255.0 * n);
-    if (greenness < config_.min_greenness || w_sum <= 0.0) continue;
-    const double mx = sx / n, my = sy / n;
-    const double cxx = sxx / n - mx * mx + 1.0 / 12.0;  // + pixel footprint variance
-    const double cyy = syy / n - my * my + 1.0 / 12.0;
-    const double cxy = sxy / n - mx * my;
-    const double half_trace = 0.5 * (cxx + cyy);
-    const double disc = std::sqrt(std::max(0.0, 0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy));
-    const double lambda_max = half_trace + disc;
-    const double lambda_min = std::max(half_trace - disc, 1e-6);
-    const double elongation = std::sqrt(lambda_max / lambda_min);
-    if (elongation > config_.max_elongation) continue;
+  return cv::connectedComponentsWithStats(mask, labels, stats_, centroids_, 8, CV_32S);
+}
 
-    MarkerBlob blob;
-    blob.centroid_px = cv::Point2d(roi.x + wx / w_sum, roi.y + wy / w_sum);
-    blob.area_px = area;
-    blob.bbox = box + roi.tl();
-    blob.greenness = greenness;
-    blob.elongation = elongation;
-    // Eigenvector of the covariance for λ_max: (cxy, λ_max − cxx), or the x axis when round.
-    const cv::Point2d v = std::abs(cxy) > 1e-12 ? cv::Point2d(cxy, lambda_max - cxx)
-                          : cxx >= cyy          ? cv::Point2d(1.0, 0.0)
-                                                : cv::Point2d(0.0, 1.0);
-    blob.axis = v / cv::norm(v);
-    blob.length_px = std::sqrt(12.0 * lambda_max);
-    out.push_back(blob);
-  }
-  return any_clipped;
+bool MarkerDetector::measure_blob(const cv::Mat& image, const cv::Mat& labels, int label,
+                                  const cv::Rect& box, cv::Point roi_tl, double area,
+                                  MarkerBlob& blob) const {
+  const BlobMoments m = accumulate_moments(image, labels, label, box);
+  const double greenness = m.w_sum / (255.0 * m.n);
+  if (greenness < config_.min_greenness || m.w_sum <= 0.0) return false;
+  const double mx = m.sx / m.n, my = m.sy / m.n;
+  const double cxx = m.sxx / m.n - mx * mx + 1.0 / 12.0;  // + pixel footprint variance
+  const double cyy = m.syy / m.n - my * my + 1.0 / 12.0;
+  const double cxy = m.sxy / m.n - mx * my;
+  const double half_trace = 0.5 * (cxx + cyy);
+  const double disc = std::sqrt(std::max(0.0, 0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy));
+  const double lambda_max = half_trace + disc;
+  const double lambda_min = std::max(half_trace - disc, 1e-6);
+  const double elongation = std::sqrt(lambda_max / lambda_min);
+  if (elongation > config_.max_elongation) return false;
+
+  blob.centroid_px = cv::Point2d(roi_tl.x + m.wx / m.w_sum, roi_tl.y + m.wy / m.w_sum);
+  blob.area_px = area;
+  blob.bbox = box + roi_tl;
+  blob.greenness = greenness;
+  blob.elongation = elongation;
+  // Eigenvector of the covariance for λ_max: (cxy, λ_max − cxx), or the x axis when round.
+  const cv::Point2d v = std::abs(cxy) > 1e-12 ? cv::Point2d(cxy, lambda_max - cxx)
+                        : cxx >= cyy          ? cv::Point2d(1.0, 0.0)
+                                              : cv::Point2d(0.0, 1.0);
+  blob.axis = v / cv::norm(v);
+  blob.length_px = std::sqrt(12.0 * lambda_max);
+  return true;
 }
 
 }  // namespace needlepick

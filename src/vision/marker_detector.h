@@ -81,6 +81,13 @@ class MarkerDetector {
   /// Appends the blobs inside `roi`; returns true when one touches an inner edge of the roi.
   bool detect_roi(const cv::Mat& bgr, const cv::Rect& roi, std::vector<MarkerBlob>& out,
                   std::vector<cv::Rect>* clipped);
+  /// Segments the marker colour inside `roi` (HSV threshold, then opening and closing) and
+  /// labels its components into `labels` (a view of labels_) and stats_; returns the label count.
+  int label_components(const cv::Mat& image, const cv::Rect& roi, cv::Mat& labels);
+  /// Measures component `label` (box in roi coordinates) into `blob` in image coordinates;
+  /// false when the greenness or elongation gate rejects it.
+  bool measure_blob(const cv::Mat& image, const cv::Mat& labels, int label, const cv::Rect& box,
+                    cv::Point roi_tl, double area, MarkerBlob& blob) const;
   void ensure_buffers(cv::Size size);
 
   MarkerDetectorConfig config_;
