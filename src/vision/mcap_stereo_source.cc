@@ -59,65 +59,67 @@ McapStereoSource::McapStereoSource(const McapSourceOptions& options)
   if (!(options.max_skew_s >= 0.0)) {
     throw std::invalid_argument("mcap source: max_skew_s must be >= 0");
   }
-  const std::string file = options.file.string();
   Result<std::unique_ptr<record::McapReader>> opened = record::McapReader::open(options.file);
   if (!opened) throw std::runtime_error("camera: " + opened.status().message());
   reader_ = std::move(opened).value();
 
-  const auto find_channel = [&](const std::string& topic) {
-    const record::McapChannel* c = reader_->channel(topic);
-    if (c == nullptr) {
-      std::string topics;
-      for (const auto& [id, other] : reader_->channels()) {
-        topics += (topics.empty() ? "" : ", ") + other.topic;
-      }
-      throw std::runtime_error("camera: the recording '" + file + "' has no channel " + topic +
-                               " (its channels: " + (topics.empty() ? "none" : topics) + ")");
-    }
-    if (c->message_encoding != "json") {
-      throw std::runtime_error("camera: channel " + topic + " of '" + file + "' is encoded '" +
-                               c->message_encoding +
-                               "'; the mcap source reads JSON foxglove.CompressedImage");
-    }
-    if (const auto s = reader_->schemas().find(c->schema_id);
-        s != reader_->schemas().end() && s->second.name != "foxglove.CompressedImage") {
-      throw std::runtime_error("camera: channel " + topic + " of '" + file + "' holds " +
-                               s->second.name +
-                               " messages; the mcap source reads foxglove.CompressedImage");
-    }
-    return c->id;
-  };
-  left_channel_ = find_channel(options.left_topic);
-  right_channel_ = find_channel(options.right_topic);
+  left_channel_ = find_image_channel(options.left_topic);
+  right_channel_ = find_image_channel(options.right_topic);
+  left_images_ = image_count(left_channel_, options.left_topic);
+  right_images_ = image_count(right_channel_, options.right_topic);
+  if (options.speed == "recorded") period_ = recorded_period();
+  check_first_images();
+  reader_->rewind({left_channel_, right_channel_});
+}
 
-  const auto count = [&](std::uint16_t channel, const std::string& topic) {
-    Result<std::uint64_t> n = reader_->message_count(channel);
-    if (!n) throw std::runtime_error("camera: " + n.status().message());
-    if (*n == 0) {
-      throw std::runtime_error("camera: the recording '" + file + "' has no image on " + topic);
+std::uint16_t McapStereoSource::find_image_channel(const std::string& topic) const {
+  const std::string file = options_.file.string();
+  const record::McapChannel* c = reader_->channel(topic);
+  if (c == nullptr) {
+    std::string topics;
+    for (const auto& [id, other] : reader_->channels()) {
+      topics += (topics.empty() ? "" : ", ") + other.topic;
     }
-    return *n;
-  };
-  left_images_ = count(left_channel_, options.left_topic);
-  right_images_ = count(right_channel_, options.right_topic);
-
-  if (options.speed == "recorded") {
-    Result<std::vector<std::uint64_t>> times = reader_->log_times(left_channel_);
-    if (!times) throw std::runtime_error("camera: " + times.status().message());
-    std::vector<std::uint64_t> spacing;
-    for (std::size_t i = 1; i < times->size(); ++i) {
-      if ((*times)[i] > (*times)[i - 1]) spacing.push_back((*times)[i] - (*times)[i - 1]);
-    }
-    if (spacing.empty()) {
-      period_ = std::chrono::seconds(1);
-    } else {
-      std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
-      period_ = Duration(static_cast<std::int64_t>(spacing[spacing.size() / 2]));
-    }
+    throw std::runtime_error("camera: the recording '" + file + "' has no channel " + topic +
+                             " (its channels: " + (topics.empty() ? "none" : topics) + ")");
   }
+  if (c->message_encoding != "json") {
+    throw std::runtime_error("camera: channel " + topic + " of '" + file + "' is encoded '" +
+                             c->message_encoding +
+                             "'; the mcap source reads JSON foxglove.CompressedImage");
+  }
+  if (const auto s = reader_->schemas().find(c->schema_id);
+      s != reader_->schemas().end() && s->second.name != "foxglove.CompressedImage") {
+    throw std::runtime_error("camera: channel " + topic + " of '" + file + "' holds " +
+                             s->second.name +
+                             " messages; the mcap source reads foxglove.CompressedImage");
+  }
+  return c->id;
+}
 
-  // The first image of each eye must decode and have the expected size: a recording of another
-  // camera stops start-up here rather than being refused pair after pair.
+std::uint64_t McapStereoSource::image_count(std::uint16_t channel, const std::string& topic) const {
+  Result<std::uint64_t> n = reader_->message_count(channel);
+  if (!n) throw std::runtime_error("camera: " + n.status().message());
+  if (*n == 0) {
+    throw std::runtime_error("camera: the recording '" + options_.file.string() +
+                             "' has no image on " + topic);
+  }
+  return *n;
+}
+
+Duration McapStereoSource::recorded_period() const {
+  Result<std::vector<std::uint64_t>> times = reader_->log_times(left_channel_);
+  if (!times) throw std::runtime_error("camera: " + times.status().message());
+  std::vector<std::uint64_t> spacing;
+  for (std::size_t i = 1; i < times->size(); ++i) {
+    if ((*times)[i] > (*times)[i - 1]) spacing.push_back((*times)[i] - (*times)[i - 1]);
+  }
+  if (spacing.empty()) return std::chrono::seconds(1);
+  std::nth_element(spacing.begin(), spacing.begin() + spacing.size() / 2, spacing.end());
+  return Duration(static_cast<std::int64_t>(spacing[spacing.size() / 2]));
+}
+
+void McapStereoSource::check_first_images() {
   reader_->rewind({left_channel_, right_channel_});
   bool have_left = false, have_right = false;
   while (!(have_left && have_right)) {
@@ -132,13 +134,12 @@ McapStereoSource::McapStereoSource(const McapSourceOptions& options)
     if (!decoded) throw std::runtime_error("camera: " + decoded.status().message());
     if (size_.area() == 0) size_ = decoded->size();
     if (decoded->size() != size_) {
-      throw std::runtime_error("camera: the recording '" + file + "' has " +
+      throw std::runtime_error("camera: the recording '" + options_.file.string() + "' has " +
                                size_text(decoded->size()) + " images on " +
-                               (left ? options.left_topic : options.right_topic) + ", expected " +
+                               (left ? options_.left_topic : options_.right_topic) + ", expected " +
                                size_text(size_) + " (the calibration's image size)");
     }
   }
-  reader_->rewind({left_channel_, right_channel_});
 }
 
 std::string McapStereoSource::describe(const Image& image) const {

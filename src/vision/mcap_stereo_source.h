@@ -55,6 +55,16 @@ class McapStereoSource final : public StereoSource {
     std::uint64_t log_time_ns = 0;
     std::string data;
   };
+  /// Steps of the constructor, each throwing std::runtime_error naming the recording.
+  /// The id of `topic`'s channel, which must hold JSON foxglove.CompressedImage messages.
+  std::uint16_t find_image_channel(const std::string& topic) const;
+  /// How many images `channel` holds (at least one).
+  std::uint64_t image_count(std::uint16_t channel, const std::string& topic) const;
+  /// The median spacing of the left images' log times (1 s when they have none).
+  Duration recorded_period() const;
+  /// The first image of each eye must decode and have the expected size (adopted when not
+  /// given): a recording of another camera stops start-up here, not pair after pair.
+  void check_first_images();
   /// Reads image messages until `count` are waiting (fewer at the end of the recording).
   Status fill(std::size_t count);
   Result<cv::Mat> decode(const Image& image) const;
