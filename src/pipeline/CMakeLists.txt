@@ -3,6 +3,7 @@
 add_library(needlepick_pipeline
   mcap_recorder.cc
   realtime_runner.cc
+  realtime_runner_task.cc
   rt_thread.cc)
 find_package(Threads REQUIRED)
 target_link_libraries(needlepick_pipeline PUBLIC needlepick_control needlepick_robot_io

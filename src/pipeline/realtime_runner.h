@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "control/joint_controller.h"
+#include "control/joint_history.h"
 #include "control/task_controller.h"
 #include "core/latest_value.h"
 #include "core/spsc_queue.h"
@@ -137,7 +138,25 @@ class RealtimeRunner final : public ControllerPort {
   void capture_loop();
   void tracking_loop();
   void estimation_loop();
+  /// The task thread (realtime_runner_task.cc) and its steps.
   void task_loop();
+  /// Answers one operator command: the reply with its status and the task state after it.
+  CommandReply answer_command(const Command& c, const RobotState& robot, Timestamp now,
+                              control::TaskEvents& ev);
+  /// A command's status: the task's answer, or why it was refused or could not be queued.
+  Status command_status(const Command& c, const RobotState& robot, Timestamp now,
+                        control::TaskEvents& ev);
+  /// Home, enable or disable: refused while the task moves the arm (disable aborts it first),
+  /// else queued for the control thread.
+  Status arm_command_status(CommandKind kind, Timestamp now, control::TaskEvents& ev);
+  /// One task step on the newest perception (and, on a fresh frame, the tool band seen where
+  /// the arm was at capture); writes the joint target and the server's task snapshot.
+  void step_task(Timestamp now, const RobotState& robot,
+                 const std::optional<PerceivedFrame>& latest, bool fresh,
+                 const control::JointHistory& joint_history, control::TaskEvents& ev);
+  /// This round's task events as runtime events, and task_finished when the task ends.
+  void emit_task_events(const control::TaskEvents& ev, Timestamp now,
+                        control::TaskState& last_state);
   void control_loop();
   void publish_timing(ThreadId id, const TimingStats& s);
   void emit(RuntimeEvent e);
