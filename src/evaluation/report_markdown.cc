@@ -141,7 +141,7 @@ void approach_table(std::ostringstream& md, const std::vector<ReportMode>& modes
     }
   }
   for (const ReportMode& m : modes) {
-    const NormStats_mm& norm = m.approach_norm_mm;
+    const NormStats& norm = m.approach_norm_mm;
     md_row(md,
            {"norm", m.loop, "", fixed(norm.mean), fixed(norm.median), "", "", "", fixed(norm.max)});
   }

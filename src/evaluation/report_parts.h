@@ -23,7 +23,7 @@ inline constexpr std::size_t kTableOneRepetitions = 15;  // the paper's Table I 
 inline constexpr std::array<const char*, 3> kAxes = {"x", "y", "z"};
 
 /// A 3-vector of the results (x, y, z), each element missing when null or absent. Unit: mm.
-using OptionalXyz_mm = std::array<std::optional<double>, 3>;
+using OptionalXyz = std::array<std::optional<double>, 3>;
 
 /// One entry of a mode's "trial_results". Every field is missing (or "") when the trial lacks it.
 struct ReportTrial {
@@ -31,9 +31,9 @@ struct ReportTrial {
   std::string outcome;          // "suture_ready", "grasped", "missed_near", ...
   std::string reason;
   std::optional<double> task_time_s, grasp_error_mm, path_error_mm, table1_error_mm;
-  OptionalXyz_mm approach_error_mm;  // signed, in W
-  OptionalXyz_mm ideal_W_mm, reached_W_mm;
-  OptionalXyz_mm table1_ideal_R_mm, table1_reached_R_mm;  // the paper's Table I quantity, in R
+  OptionalXyz approach_error_mm;  // signed, in W
+  OptionalXyz ideal_W_mm, reached_W_mm;
+  OptionalXyz table1_ideal_R_mm, table1_reached_R_mm;  // the paper's Table I quantity, in R
 };
 
 /// The figures of one column of the summary table: a mode's, or the paper's.
@@ -54,7 +54,7 @@ struct BoxStats {
 };
 
 /// The norm of the approach error over the trials ("approach_error_mm"."norm"). Unit: mm.
-struct NormStats_mm {
+struct NormStats {
   std::optional<double> mean, median, max;
 };
 
@@ -70,7 +70,7 @@ struct ReportMode {
   /// or from the aggregates when there are none; missing when neither has it). Unit: mm.
   std::array<std::vector<double>, 3> approach_samples_mm;
   std::array<std::optional<BoxStats>, 3> approach_box_mm;
-  NormStats_mm approach_norm_mm;
+  NormStats approach_norm_mm;
 };
 
 /// A fault campaign trial ("faults".KIND."trial_results").
@@ -116,7 +116,7 @@ std::string integer(std::optional<double> v);
 /// "4/5 (80.0 %)", or just "4" when the total is unknown.
 std::string count_of(std::optional<double> n, std::optional<double> total);
 /// The 3-vector as "x, y, z".
-std::string xyz(const OptionalXyz_mm& v);
+std::string xyz(const OptionalXyz& v);
 /// Text for XML content and attribute values.
 std::string xml_escape(std::string_view text);
 

@@ -37,8 +37,8 @@ std::string string_at(const json& value, const char* key) {
 }
 
 /// The 3-vector value[key], each element missing unless a finite number.
-OptionalXyz_mm xyz_at(const json& value, const char* key) {
-  OptionalXyz_mm v;
+OptionalXyz xyz_at(const json& value, const char* key) {
+  OptionalXyz v;
   if (!value.is_object() || !value.contains(key) || !value[key].is_array()) return v;
   const json& a = value[key];
   for (std::size_t i = 0; i < v.size() && i < a.size(); ++i) v[i] = as_number(a[i]);
@@ -288,7 +288,7 @@ std::string count_of(std::optional<double> n, std::optional<double> total) {
   return integer(n) + "/" + integer(total) + " (" + fixed(100.0 * *n / *total, 1) + " %)";
 }
 
-std::string xyz(const OptionalXyz_mm& v) {
+std::string xyz(const OptionalXyz& v) {
   return fixed(v[0]) + ", " + fixed(v[1]) + ", " + fixed(v[2]);
 }
 

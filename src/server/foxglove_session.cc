@@ -34,7 +34,7 @@ void Session::on_foxglove(const std::string& text, bool is_text) {
     status(1, "binary client messages are not supported");
     return;
   }
-  if (!limiter_.allow()) {
+  if (!limiter.allow()) {
     ++server_->stats.rejected;
     status(1, "rate limited");
     return;

@@ -12,11 +12,11 @@ void Session::on_text(const std::string& text, bool is_text) {
     send_json(rpc_error(nullptr, kInvalidRequest, "binary frames are not JSON-RPC"));
     return;
   }
-  if (!limiter_.allow()) {
+  if (!limiter.allow()) {
     ++server_->stats.rejected;
     send_json(rpc_error(
         nullptr, kRateLimited,
-        "rate limited: more than " + std::to_string(limiter_.rate) + " requests per second"));
+        "rate limited: more than " + std::to_string(limiter.rate) + " requests per second"));
     return;
   }
   const std::optional<nlohmann::json> response =

@@ -179,8 +179,8 @@ class Session : public std::enable_shared_from_this<Session> {
         foxglove_(foxglove),
         subprotocol_(std::move(subprotocol)) {
     id_ = server_->next_session_id++;
-    limiter_.rate = server_->config.request_rate_per_s;
-    limiter_.tokens = 2.0 * limiter_.rate;
+    limiter.rate = server_->config.request_rate_per_s;
+    limiter.tokens = 2.0 * limiter.rate;
   }
 
   void start(http::request<http::string_body> req);
@@ -206,7 +206,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // Foxglove: subscription id → channel id.
   std::map<std::uint32_t, int> fox_subscriptions;
   FoxglovePacer fox_pacer;
-  RateLimiter limiter_;
+  RateLimiter limiter;
 
   bool due(const std::string& topic, Clock::time_point now);
 

@@ -94,15 +94,15 @@ TEST_CASE("Jacobians agree with finite differences", "[kinematics][property]") {
     const Vector3 w = rotation_log(Xp.linear() * Xm.linear().transpose()) / (2 * h);
     CHECK((v - Jg.col(i).head<3>()).norm() < 1e-6);
     CHECK((w - Jg.col(i).tail<3>()).norm() < 1e-6);
-    // Spatial: (dX X^-1)^vee.
-    const Eigen::Matrix4d dX = (Xp.matrix() - Xm.matrix()) / (2 * h);
-    const Eigen::Matrix4d S = dX * X0.inverse().matrix();
+    // Spatial: (X_dot X^-1)^vee.
+    const Eigen::Matrix4d X_dot = (Xp.matrix() - Xm.matrix()) / (2 * h);
+    const Eigen::Matrix4d S = X_dot * X0.inverse().matrix();
     const Vector3 vs = S.topRightCorner<3, 1>();
     const Vector3 ws(S(2, 1), S(0, 2), S(1, 0));
     CHECK((vs - Js.col(i).head<3>()).norm() < 1e-6);
     CHECK((ws - Js.col(i).tail<3>()).norm() < 1e-6);
-    // Body: (X^-1 dX)^vee.
-    const Eigen::Matrix4d B = X0.inverse().matrix() * dX;
+    // Body: (X^-1 X_dot)^vee.
+    const Eigen::Matrix4d B = X0.inverse().matrix() * X_dot;
     const Vector3 vb = B.topRightCorner<3, 1>();
     const Vector3 wb(B(2, 1), B(0, 2), B(1, 0));
     CHECK((vb - Jb.col(i).head<3>()).norm() < 1e-6);
