@@ -423,7 +423,10 @@ TEST_CASE("pipeline: a refused servo command or a failed write faults the task a
   CHECK(fault->reason == "robot_io_error");
   CHECK(fault->level == "error");
   CHECK_THAT(fault->detail, Catch::Contains("failed commands or writes"));
-  CHECK(runner->robot().write_errors > 0);
+  // The task thread saw the errors in its own robot snapshot; the one the runner publishes for
+  // status may come a round later.
+  CHECK(wait_until(
+      *runner, [&] { return runner->robot().write_errors > 0; }, 2s));
   // FAULT holds: with the backend working again, the arm stays where it is.
   faulty->refuse_servo = false;
   faulty->fail_writes = false;
